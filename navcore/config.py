@@ -1,0 +1,322 @@
+"""One typed config per stage, and `Mission`, the aggregate read from missions/*.yaml.
+
+Units: metres, seconds, degrees where the name says `_deg`. Defaults follow the seed paper
+(Figure 10 for map and detector, Section 7 for the camera and the disparity noise model).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from navcore.errors import MissionError
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+XY = tuple[float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------- terrain
+class PlaneConfig(_Strict):
+    """A tilted plane through the terrain centre: `slope_deg`, downhill towards `aspect_deg`
+    (0 = +x / east, 90 = +y / north)."""
+
+    slope_deg: Annotated[float, Field(ge=0, lt=80)] = 0.0
+    aspect_deg: float = 0.0
+
+
+class UndulationConfig(_Strict):
+    """Low-frequency undulation: sum of `octaves` random sinusoids, RMS `amplitude` [m]."""
+
+    amplitude: NonNegative = 0.2
+    wavelength: Positive = 10.0
+    octaves: Annotated[int, Field(ge=1, le=8)] = 3
+
+
+class CraterConfig(_Strict):
+    """A bowl crater of `radius` [m] and `depth` [m] with a raised rim of `rim_height` [m]
+    and `rim_width` [m] (Gaussian). `wall_deg` > 0 gives a Victoria-like steep wall."""
+
+    x: float
+    y: float
+    radius: Positive
+    depth: NonNegative = 1.0
+    rim_height: NonNegative = 0.3
+    rim_width: Positive = 2.0
+    wall_deg: Annotated[float, Field(ge=0, lt=80)] = 0.0
+
+
+class SizeFrequencyConfig(_Strict):
+    """Power-law rock size-frequency: N(>D) ∝ D^-exponent, D in [d_min, d_max] [m]."""
+
+    d_min: Positive = 0.1
+    d_max: Positive = 0.6
+    exponent: Positive = 2.5
+
+    @model_validator(mode="after")
+    def _order(self) -> "SizeFrequencyConfig":
+        if self.d_max < self.d_min:
+            raise ValueError(f"d_max ({self.d_max}) must be >= d_min ({self.d_min})")
+        return self
+
+
+class RockFieldConfig(_Strict):
+    """Half-sphere rocks (height = diameter / 2), non-overlapping, `density` [rocks/m²].
+    Either a fixed `diameter` [m] or a size-frequency distribution `sfd`."""
+
+    density: NonNegative = 0.2
+    diameter: Positive | None = 0.3
+    sfd: SizeFrequencyConfig | None = None
+    margin: NonNegative = 0.05
+    region: tuple[float, float, float, float] | None = None  # xmin, ymin, xmax, ymax [m]
+
+    @model_validator(mode="after")
+    def _one_size(self) -> "RockFieldConfig":
+        if self.sfd is not None and "diameter" in self.model_fields_set:
+            raise ValueError("give either 'diameter' or 'sfd', not both")
+        return self
+
+
+class TerrainConfig(_Strict):
+    """A DEM file (`dem`, relative to the mission file) or a generator (`size` and features).
+
+    `resolution` [m/cell] and `origin` (world x, y of the centre of cell [0, 0]) apply to both.
+    """
+
+    dem: str | None = None
+    resolution: Positive = 0.02
+    origin: XY = (0.0, 0.0)
+    size: XY | None = None
+    base_height: float = 0.0
+    plane: PlaneConfig | None = None
+    undulation: UndulationConfig | None = None
+    craters: list[CraterConfig] = []
+    rocks: RockFieldConfig | None = None
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _source(self) -> "TerrainConfig":
+        generated = self.size is not None
+        if self.dem is None and not generated:
+            raise ValueError("give either 'dem' (a file) or 'size' [x, y] for a generated terrain")
+        if self.dem is not None and generated:
+            raise ValueError("give either 'dem' or 'size', not both")
+        if generated and min(self.size) <= 0:
+            raise ValueError(f"size must be positive (got {self.size})")
+        return self
+
+
+# --------------------------------------------------------------------------- flight
+class LinePattern(_Strict):
+    """A straight line of `length` [m] through `center`, heading `heading_deg` or random."""
+
+    kind: Literal["line"]
+    center: XY
+    length: Positive
+    heading_deg: float | None = None
+    height: Positive = 5.5
+
+
+class LawnmowerPattern(_Strict):
+    """Back-and-forth lines over a rectangle [xmin, ymin, xmax, ymax] or a circle [x, y, r],
+    `spacing` [m] apart, at `height` [m] above terrain; lines run along `heading_deg`."""
+
+    kind: Literal["lawnmower"]
+    rect: tuple[float, float, float, float] | None = None
+    circle: tuple[float, float, Positive] | None = None
+    spacing: Positive = 4.0
+    heading_deg: float = 0.0
+    height: Positive = 5.5
+
+    @model_validator(mode="after")
+    def _area(self) -> "LawnmowerPattern":
+        if (self.rect is None) == (self.circle is None):
+            raise ValueError("give exactly one of 'rect' or 'circle'")
+        return self
+
+
+class FlightConfig(_Strict):
+    """Waypoints [x, y, h] (h = height above the terrain below [m]) or a pattern, flown at
+    `speed` [m/s] while the camera takes `frame_rate` [frames/s]."""
+
+    waypoints: list[tuple[float, float, Positive]] | None = None
+    pattern: Annotated[LinePattern | LawnmowerPattern, Field(discriminator="kind")] | None = None
+    speed: Positive = 1.0
+    frame_rate: Positive = 2.0
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _path(self) -> "FlightConfig":
+        if (self.waypoints is None) == (self.pattern is None):
+            raise ValueError("give exactly one of 'waypoints' or 'pattern'")
+        if self.waypoints is not None and len(self.waypoints) < 1:
+            raise ValueError("waypoints must hold at least one [x, y, h]")
+        return self
+
+
+# --------------------------------------------------------------------------- sensors
+class CameraConfig(_Strict):
+    """Nadir pinhole camera: image size [px] and horizontal field of view [deg]."""
+
+    width: Annotated[int, Field(ge=8, le=8192)] = 640
+    height: Annotated[int, Field(ge=8, le=8192)] = 480
+    hfov_deg: Annotated[float, Field(gt=1, lt=170)] = 100.0
+
+
+class StereoNoiseConfig(_Strict):
+    """Disparity noise model: sigma_z = z² · disparity_sigma_px / (f · baseline)."""
+
+    disparity_sigma_px: NonNegative = 0.25
+    baseline: Positive = 4.8
+
+
+# --------------------------------------------------------------------------- map, detector
+class MapConfig(_Strict):
+    """Multi-resolution map: `layers` layers, finest cell `resolution` [m], `size` finest
+    cells per side (each coarser layer halves the cell count and doubles the cell size)."""
+
+    layers: Annotated[int, Field(ge=1, le=6)] = 3
+    resolution: Positive = 0.06
+    size: Annotated[int, Field(ge=8, le=8192)] = 512
+    max_height_var: Positive = 1.0  # measurements noisier than this [m²] are rejected
+
+    @model_validator(mode="after")
+    def _divisible(self) -> "MapConfig":
+        step = 2 ** (self.layers - 1)
+        if self.size % step:
+            raise ValueError(f"size ({self.size}) must be a multiple of 2**(layers-1) = {step}")
+        return self
+
+
+class DetectorConfig(_Strict):
+    """Landing-site criteria (paper Section 6, defaults of Figure 10/11).
+
+    safety_radius: radius of the safe landing area [m] (keep-out zone plus safety margin).
+    keep_out_radius: radius the vehicle itself needs [m]; used by ground truth and scoring.
+    slope_max_deg: maximum slope of the plane fitted over the safe landing area.
+    rock_radius: radius of the rock area [m] in which height discontinuities are tested.
+    roughness_max: maximum deviation from the local plane and maximum step in a rock area [m].
+    min_confidence: minimum fraction of confidently observed cells in the safe landing area.
+    max_cell_std: a cell counts as confidently observed when its std [m] is at most this.
+    """
+
+    safety_radius: Positive = 0.7
+    keep_out_radius: Positive = 0.5
+    slope_max_deg: Annotated[float, Field(gt=0, lt=90)] = 10.0
+    rock_radius: Positive = 0.25
+    roughness_max: Positive = 0.1
+    min_confidence: Annotated[float, Field(ge=0, le=1)] = 0.9
+    max_cell_std: Positive = 0.05
+    early_exit: bool = True
+
+    @model_validator(mode="after")
+    def _radii(self) -> "DetectorConfig":
+        if self.keep_out_radius > self.safety_radius:
+            raise ValueError(
+                f"keep_out_radius ({self.keep_out_radius}) must be <= safety_radius"
+                f" ({self.safety_radius})"
+            )
+        return self
+
+
+class QueryConfig(_Strict):
+    """Query interface: a circle with less than `min_coverage` of its cells observed answers
+    `insufficient_data`; `merge_distance` [m] merges remembered sites."""
+
+    min_coverage: Annotated[float, Field(ge=0, le=1)] = 0.5
+    merge_distance: Positive = 0.5
+
+
+class PipelineConfig(_Strict):
+    """How often the detector refreshes the remembered sites during a flight [s]."""
+
+    detect_period: Positive = 2.0
+
+
+# --------------------------------------------------------------------------- mission
+class Mission(_Strict):
+    """A whole mission: terrain, flight, sensors and every stage's configuration."""
+
+    name: str = "mission"
+    terrain: TerrainConfig
+    flight: FlightConfig
+    depth: Literal["simulated", "stereo"] = "simulated"
+    camera: CameraConfig = CameraConfig()
+    stereo_noise: StereoNoiseConfig = StereoNoiseConfig()
+    map: MapConfig = MapConfig()
+    detector: DetectorConfig = DetectorConfig()
+    query: QueryConfig = QueryConfig()
+    pipeline: PipelineConfig = PipelineConfig()
+    seed: int = 0
+    base_dir: str = Field(default=".", exclude=True)
+
+    @model_validator(mode="after")
+    def _stereo_available(self) -> "Mission":
+        if self.depth == "stereo":
+            raise ValueError("depth 'stereo' is not available yet; use 'simulated'")
+        return self
+
+    def resolve(self, relative: str) -> Path:
+        """A path from the mission file, resolved against the file's folder."""
+        p = Path(relative)
+        return p if p.is_absolute() else Path(self.base_dir) / p
+
+
+def format_validation_error(err: ValidationError) -> list[str]:
+    """One line per problem: `dotted.field.path: reason (got value)`."""
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+        msg = e["msg"].removeprefix("Value error, ")
+        got = f" (got {e['input']!r})" if e["type"] != "missing" and "input" in e else ""
+        if isinstance(e.get("input"), dict):
+            got = ""
+        lines.append(f"{loc}: {msg}{got}")
+    return lines
+
+
+def mission_from_dict(data: object, source: str = "<mission>", base_dir: str = ".") -> Mission:
+    """Validate a mission mapping; raise `MissionError` naming each bad field."""
+    if not isinstance(data, dict):
+        raise MissionError(source, [f"<root>: expected a mapping (got {type(data).__name__})"])
+    try:
+        return Mission.model_validate({**data, "base_dir": base_dir})
+    except ValidationError as err:
+        raise MissionError(source, format_validation_error(err)) from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission YAML file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise MissionError(str(path), [f"<file>: cannot read ({err.strerror})"]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise MissionError(str(path), [f"<yaml>: {err}"]) from None
+    return mission_from_dict(data, str(path), str(path.parent))
+
+
+def load_detector_config(path: str | Path) -> DetectorConfig:
+    """A detector config from YAML: a mission's `detector` block or a bare detector mapping."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise MissionError(str(path), [f"<file>: {err}"]) from None
+    if isinstance(data, dict) and "detector" in data:
+        data = data["detector"]
+    try:
+        return DetectorConfig.model_validate(data or {})
+    except ValidationError as err:
+        problems = [f"detector.{p}" for p in format_validation_error(err)]
+        raise MissionError(str(path), problems) from None

@@ -1,0 +1,51 @@
+"""Simulated range sensor: the paper's Monte-Carlo mode (`depth: simulated`).
+
+Each frame casts every pixel's ray against the terrain and perturbs the true point along
+its ray by the depth noise of a stereo pair with a 0.25 px disparity error:
+sigma_z = z² · sigma_d / (f · B)   (z depth [m], f focal length [px], B baseline [m]).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navcore.config import StereoNoiseConfig
+from navcore.geometry import Intrinsics, pixel_rays
+from navcore.sim.raycast import HeightfieldCaster
+from navcore.types import PoseStamped, RangeImage
+
+
+def depth_sigma(depth_m: np.ndarray, f_px: float, noise: StereoNoiseConfig) -> np.ndarray:
+    """Depth standard deviation [m] of stereo with disparity error `noise.disparity_sigma_px`."""
+    return depth_m * depth_m * np.float32(noise.disparity_sigma_px / (f_px * noise.baseline))
+
+
+class SimulatedRangeSensor:
+    """Range images from ray casting `caster`'s terrain through a pinhole camera."""
+
+    def __init__(self, caster: HeightfieldCaster, intr: Intrinsics, noise: StereoNoiseConfig,
+                 rng: np.random.Generator):
+        self.caster = caster
+        self.intr = intr
+        self.noise = noise
+        self.rng = rng
+        self.rays_camera = pixel_rays(intr).astype(np.float32)  # (H, W, 3), z = 1
+
+    def true_depth(self, pose: PoseStamped) -> tuple[np.ndarray, np.ndarray]:
+        """Depth (H, W) float32 [m] along the optical axis (NaN: no terrain) and the world
+        ray directions (H, W, 3) scaled so that a point is origin + depth · direction."""
+        R = pose.T_world_camera[:3, :3].astype(np.float32)
+        dirs = self.rays_camera @ R.T
+        return self.caster.cast(pose.position, dirs), dirs
+
+    def measure(self, pose: PoseStamped) -> RangeImage:
+        """A noisy range image with per-pixel height variance and pixel footprint."""
+        depth, dirs = self.true_depth(pose)
+        sigma = depth_sigma(depth, self.intr.f, self.noise)
+        noisy = depth + sigma * self.rng.standard_normal(depth.shape, dtype=np.float32)
+        origin = pose.position.astype(np.float32)
+        points = origin + noisy[..., None] * dirs
+        # a depth error moves the point along its ray; its height error is dz/ddepth = dirs_z
+        height_var = (sigma * dirs[..., 2]) ** 2
+        footprint = noisy / np.float32(self.intr.f)
+        return RangeImage(pose.t_ns, pose, points, height_var, footprint)

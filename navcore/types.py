@@ -1,0 +1,71 @@
+"""Plain records passed between stages. Frames: world x east, y north, z up [m]; t in ns."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PoseStamped:
+    """Camera pose: `T_world_camera` (4, 4) float64 maps camera coordinates into world."""
+
+    t_ns: int
+    T_world_camera: np.ndarray
+
+    @property
+    def position(self) -> np.ndarray:
+        """(3,) camera centre in world [m]."""
+        return self.T_world_camera[:3, 3]
+
+
+@dataclass(frozen=True)
+class RangeImage:
+    """Dense 3-D measurements of one frame, in the same form for simulated and stereo depth.
+
+    points_world : (H, W, 3) float32, NaN where no valid depth [m]
+    height_var_m2 : (H, W) float32, variance of the point's height [m²]
+    footprint_m : (H, W) float32, ground size of the pixel [m]
+    """
+
+    t_ns: int
+    pose: PoseStamped
+    points_world: np.ndarray
+    height_var_m2: np.ndarray
+    footprint_m: np.ndarray
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool, pixels that carry a measurement."""
+        return np.isfinite(self.points_world[..., 2])
+
+
+@dataclass
+class LandingSite:
+    """A candidate landing site at the centre of a safe patch (or an emergency pick).
+
+    clearance_m: distance from the site to the border of its safe patch [m].
+    score: in [0, 1], higher is better (see `navcore.detect.site_score`).
+    failed: criteria the site fails (empty for a valid site).
+    """
+
+    x: float
+    y: float
+    z: float
+    clearance_m: float
+    slope_deg: float
+    roughness_m: float
+    confidence: float
+    score: float
+    t_last_seen_ns: int = 0
+    remembered: bool = False
+    failed: list[str] = field(default_factory=list)
+    id: int = -1
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LandingSite":
+        return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d})
