@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -64,8 +65,11 @@ class LandingSite:
     id: int = -1
 
     def to_dict(self) -> dict:
-        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+        """JSON-ready: floats rounded to 0.1 mm, non-finite floats as None."""
+        return {k: ((round(v, 4) if math.isfinite(v) else None) if isinstance(v, float) else v)
+                for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "LandingSite":
-        return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d})
+        vals = {k: d[k] for k in cls.__dataclass_fields__ if k in d}
+        return cls(**{k: (float("nan") if v is None else v) for k, v in vals.items()})

@@ -1,0 +1,157 @@
+"""Command line: `python -m navcore {run,query,detect,eval,bench} ...`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from navcore.config import load_detector_config, load_mission
+from navcore.errors import NavcoreError
+
+log = logging.getLogger("navcore")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Fly a mission in the simulator and write its products."""
+    from tqdm import tqdm
+
+    from navcore.pipeline import Pipeline
+    from navcore.products import write_products
+    from navcore.sim.source import SimulatedFlight
+
+    mission = load_mission(args.mission)
+    t0 = time.perf_counter()
+    flight = SimulatedFlight(mission)
+    setup_s = time.perf_counter() - t0
+    pipe = Pipeline(mission)
+    frames = flight.frames()
+    for _ in tqdm(range(len(flight.poses)), desc=mission.name, unit="frame",
+                  disable=args.quiet or not sys.stderr.isatty()):
+        with pipe.timer.stage("sense"):
+            image = next(frames)
+        pipe.feed(image)
+    lmap = pipe.detect()
+    wall = time.perf_counter() - t0
+    summary = {
+        "mission": mission.name, "frames": len(flight.poses),
+        "points_fused": pipe.map.points_fused, "points_rejected": pipe.map.points_rejected,
+        "rocks": int(len(flight.world.rocks_xyd)), "setup_s": round(setup_s, 3),
+        "wall_s": round(wall, 3), "frames_per_s": round(len(flight.poses) / max(wall, 1e-9), 2),
+        "labels": {name: int((lmap.label == v).sum()) for v, name in
+                   enumerate(("unobserved", "safe", "hazard", "not_evaluated"))},
+        "sites_current": len(lmap.sites), "sites_remembered": len(pipe.memory.sites),
+        "timings": pipe.timer.summary(), "detector_ms": lmap.timings_ms,
+    }
+    out = Path(args.out)
+    write_products(out, pipe, summary)
+    print(json.dumps({"out": str(out), **{k: summary[k] for k in
+                      ("frames", "wall_s", "sites_current", "sites_remembered", "labels")}}))
+    return 0
+
+
+def cmd_query(args: argparse.Namespace) -> int:
+    """Answer a landing-circle query from a run directory."""
+    from navcore.products import load_pipeline
+
+    pipe = load_pipeline(Path(args.run_dir))
+    result = pipe.query(args.x, args.y, args.radius, emergency=args.emergency)
+    print(json.dumps(result.to_dict(), indent=1))
+    return 0
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    """Re-run detection on a run directory's map with other thresholds."""
+    from navcore.detect import Detector
+    from navcore.products import write_landing
+
+    from navcore.products import load_pipeline
+
+    run_dir = Path(args.run_dir)
+    pipe = load_pipeline(run_dir)
+    detector_cfg = load_detector_config(args.config)
+    lmap = Detector(detector_cfg).run(pipe.map, pipe.t_ns)
+    out = Path(args.out) if args.out else run_dir
+    out.mkdir(parents=True, exist_ok=True)
+    pipe.memory.update(lmap, pipe.mission.query.merge_distance)
+    write_landing(out, lmap, pipe.memory)
+    counts = np.bincount(lmap.label.ravel(), minlength=4)
+    print(json.dumps({"out": str(out), "sites": len(lmap.sites),
+                      "detector": detector_cfg.model_dump(),
+                      "labels": dict(zip(("unobserved", "safe", "hazard", "not_evaluated"),
+                                         map(int, counts)))}))
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from navcore import eval as evaluation
+
+    return evaluation.main(args)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from navcore import bench
+
+    return bench.main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="navcore", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="fly a mission in the simulator and write products")
+    r.add_argument("mission", help="mission YAML file")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    q = sub.add_parser("query", help="landing sites in a circle of a finished run")
+    q.add_argument("run_dir")
+    q.add_argument("--x", type=float, required=True, help="circle centre x [m]")
+    q.add_argument("--y", type=float, required=True, help="circle centre y [m]")
+    q.add_argument("--radius", type=float, required=True, help="circle radius [m]")
+    q.add_argument("--emergency", action="store_true", help="best site even if it fails")
+    q.set_defaults(func=cmd_query)
+
+    d = sub.add_parser("detect", help="re-run detection with other thresholds")
+    d.add_argument("run_dir")
+    d.add_argument("--config", required=True, help="YAML with a detector block")
+    d.add_argument("--out", help="write here instead of into run_dir")
+    d.set_defaults(func=cmd_detect)
+
+    e = sub.add_parser("eval", help="the paper's Monte-Carlo evaluation")
+    from navcore import eval as evaluation
+
+    evaluation.add_arguments(e)
+    e.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("bench", help="print benchmark figures as JSON lines")
+    from navcore import bench
+
+    bench.add_arguments(b)
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except NavcoreError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""A simulated flight as a stream of range images (the `depth: simulated` source)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from navcore.config import Mission
+from navcore.geometry import Intrinsics
+from navcore.sim.flight import TerrainFollower, plan_waypoints, sample_trajectory
+from navcore.sim.raycast import HeightfieldCaster
+from navcore.sim.sensors import SimulatedRangeSensor
+from navcore.sim.terrain import World, load_world
+from navcore.types import PoseStamped, RangeImage
+
+
+class SimulatedFlight:
+    """The mission's world, trajectory and simulated range sensor."""
+
+    def __init__(self, mission: Mission, world: World | None = None):
+        self.mission = mission
+        self.world = world or load_world(mission.terrain, Path(mission.base_dir))
+        self.intrinsics = Intrinsics.from_config(mission.camera)
+        self.caster = HeightfieldCaster(self.world.dem)
+        rng = np.random.default_rng(mission.seed)
+        self.sensor = SimulatedRangeSensor(self.caster, self.intrinsics, mission.stereo_noise, rng)
+        self.waypoints = plan_waypoints(mission.flight)
+        self.poses: list[PoseStamped] = sample_trajectory(
+            self.waypoints, mission.flight.speed, mission.flight.frame_rate,
+            TerrainFollower(self.world.dem))
+
+    def frames(self) -> Iterator[RangeImage]:
+        """One range image per pose, in time order."""
+        for pose in self.poses:
+            yield self.sensor.measure(pose)
