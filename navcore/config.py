@@ -98,7 +98,7 @@ class TerrainConfig(_Strict):
     plane: PlaneConfig | None = None
     undulation: UndulationConfig | None = None
     craters: list[CraterConfig] = []
-    rocks: RockFieldConfig | None = None
+    rocks: RockFieldConfig | list[RockFieldConfig] | None = None  # several fields allowed
     seed: int = 0
 
     @model_validator(mode="after")

@@ -29,7 +29,7 @@ from navcore.types import LandingSite
 
 UNOBSERVED, SAFE, HAZARD, NOT_EVALUATED = 0, 1, 2, 3
 FAIL_SLOPE, FAIL_ROUGHNESS, FAIL_CONFIDENCE = 1, 2, 4
-TILE = 128  # cells per tile side at the finest layers
+TILE = 32  # cells per tile side for the early exit
 
 
 @dataclass
@@ -74,6 +74,26 @@ def disk(radius_cells: float) -> np.ndarray:
     return (u[None, :] ** 2 + u[:, None] ** 2 <= radius_cells**2 + 1e-9).astype(np.float32)
 
 
+def disk_max(a: np.ndarray, radius_cells: float, minimum: bool = False) -> np.ndarray:
+    """Max (or min) of `a` over each cell's disk, cells outside the array ignored.
+
+    A disk is the union of the centred rectangles [-d, d] x [-w(d), w(d)] at the rows d
+    where its half-width w changes, and dilating by a union is the max of the dilations by
+    its parts; each rectangle is separable, so this costs a few box passes, not r² reads.
+    """
+    r = int(np.floor(radius_cells))
+    half = [int(np.floor(np.sqrt(max(radius_cells**2 + 1e-9 - d * d, 0)))) for d in range(r + 1)]
+    ends = [d for d in range(r + 1) if d == r or half[d + 1] != half[d]]
+    op = cv2.erode if minimum else cv2.dilate
+    fill = np.finfo(np.float32).max if minimum else -np.finfo(np.float32).max
+    out = None
+    for d in ends:
+        k = np.ones((2 * d + 1, 2 * half[d] + 1), np.uint8)
+        part = op(a, k, borderType=cv2.BORDER_CONSTANT, borderValue=float(fill))
+        out = part if out is None else (np.minimum if minimum else np.maximum)(out, part)
+    return out
+
+
 def _filter(a: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     """Correlation with zero padding (cells outside the window carry no data)."""
     return cv2.filter2D(a, cv2.CV_32F, kernel, borderType=cv2.BORDER_CONSTANT)
@@ -114,38 +134,50 @@ class _LayerResult:
     fail: np.ndarray  # uint8 FAIL_* bits, for candidate cells
 
 
-def _evaluate(view: MapView, cfg: DetectorConfig, with_slope: bool,
-              slice_rc: tuple[slice, slice] | None = None) -> _LayerResult:
-    """All tests of one layer on a window (all arrays (R, C) of the window)."""
-    res = view.resolution
-    win = slice_rc or (slice(None), slice(None))
-    elev, var, count = view.elevation[win], view.variance[win], view.count[win]
-    conf_w = ((count > 0) & (var <= np.float32(cfg.max_cell_std**2))
-              & np.isfinite(elev)).astype(np.float32)
-    elev = np.nan_to_num(elev).astype(np.float32)
+def confident(view: MapView, cfg: DetectorConfig) -> np.ndarray:
+    """(n, n) float32 1 where a cell is observed at its own layer with std <= max_cell_std."""
+    return ((view.count > 0) & (view.variance <= np.float32(cfg.max_cell_std**2))
+            & np.isfinite(view.elevation)).astype(np.float32)
+
+
+def slope_plane(view: MapView, cfg: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Slope [deg] of the plane fitted over each cell's safe landing area, and that plane's
+    height at the cell centre [m]; (n, n) float32, NaN where the fit is undetermined."""
+    a, b, c, _ = plane_fit(view.elevation, confident(view, cfg),
+                           disk(cfg.safety_radius / view.resolution))
+    slope = np.degrees(np.arctan(np.hypot(a, b) / np.float32(view.resolution)))
+    return slope.astype(np.float32), c
+
+
+def _layer_inputs(view: MapView, plane_c: np.ndarray, cfg: DetectorConfig):
+    """Confident-cell weights and plane residual d = elevation - local plane (0 where not
+    confident); both (n, n) float32."""
+    conf_w = confident(view, cfg)
+    d = view.elevation - plane_c
+    conf_w[~np.isfinite(d)] = 0
+    return conf_w, np.where(conf_w > 0, d, 0).astype(np.float32)
+
+
+def _evaluate(conf_w: np.ndarray, d: np.ndarray, res: float, slope: np.ndarray | None,
+              cfg: DetectorConfig) -> _LayerResult:
+    """All tests of one layer on a window: conf_w, d (R, C) from `_layer_inputs`.
+
+    Roughness: the largest |d| within the safe landing area, and the largest step
+    max(d) - min(d) within any rock area that fits inside it.
+    """
     k_safe = disk(cfg.safety_radius / res)
-    a, b, c, s = plane_fit(elev, conf_w, k_safe)
-    confidence = s / np.float32(k_safe.sum())
-    d = np.where(conf_w > 0, elev - np.nan_to_num(c), 0).astype(np.float32)
-    deviation = cv2.dilate(np.abs(d), k_safe.astype(np.uint8), borderType=cv2.BORDER_CONSTANT,
-                           borderValue=0)
-    k_rock = disk(max(cfg.rock_radius / res, 0.5)).astype(np.uint8)
+    confidence = _filter(conf_w, k_safe) / np.float32(k_safe.sum())
+    deviation = disk_max(np.abs(d), cfg.safety_radius / res)
     big = np.float32(1e6)
-    hi = cv2.dilate(np.where(conf_w > 0, d, -big), k_rock, borderType=cv2.BORDER_CONSTANT,
-                    borderValue=-float(big))
-    lo = cv2.erode(np.where(conf_w > 0, d, big), k_rock, borderType=cv2.BORDER_CONSTANT,
-                   borderValue=float(big))
+    r_rock = max(cfg.rock_radius / res, 0.5)
+    hi = disk_max(np.where(conf_w > 0, d, -big), r_rock)
+    lo = disk_max(np.where(conf_w > 0, d, big), r_rock, minimum=True)
     step = np.where(hi > -big, hi - lo, 0).astype(np.float32)
-    inner = disk(max((cfg.safety_radius - cfg.rock_radius) / res, 0.0)).astype(np.uint8)
-    step = cv2.dilate(step, inner, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    roughness = np.maximum(deviation, step)
-    fail = np.zeros(elev.shape, np.uint8)
-    slope = None
-    if with_slope:
-        slope = np.degrees(np.arctan(np.hypot(a, b) / np.float32(res))).astype(np.float32)
-        fail |= np.where(slope > cfg.slope_max_deg, FAIL_SLOPE, 0).astype(np.uint8)
-    fail |= np.where(roughness > cfg.roughness_max, FAIL_ROUGHNESS, 0).astype(np.uint8)
+    roughness = np.maximum(deviation, disk_max(step, max((cfg.safety_radius - cfg.rock_radius) / res, 0.0)))
+    fail = np.where(roughness > cfg.roughness_max, FAIL_ROUGHNESS, 0).astype(np.uint8)
     fail |= np.where(~(confidence >= cfg.min_confidence), FAIL_CONFIDENCE, 0).astype(np.uint8)
+    if slope is not None:
+        fail |= np.where(slope > cfg.slope_max_deg, FAIL_SLOPE, 0).astype(np.uint8)
     return _LayerResult(slope, roughness, confidence, fail)
 
 
@@ -179,12 +211,18 @@ class Detector:
         base_seen = np.isfinite(fine.elevation)
         evaluated = []
         timings = {}
+        tk = time.perf_counter()
+        slope, plane_c = slope_plane(mmap.view(k0), cfg)
+        timings["plane"] = (time.perf_counter() - tk) * 1e3
         for k in range(k0, L):
             tk = time.perf_counter()
             view = mmap.view(k)
             up = 2 ** (L - 1 - k)
-            candidates = _downsample_any(base_seen & ~decided, up) if cfg.early_exit else None
-            res, count = self._layer(view, k == k0, candidates)
+            candidates = None
+            if cfg.early_exit and k > k0:
+                candidates = _downsample_any(base_seen & ~decided, up)
+            c_k = _bilinear_up(plane_c, 2 ** (k - k0))
+            res, count = self._layer(view, c_k, slope if k == k0 else None, candidates)
             evaluated.append(count)
             for name, arr in (("slope_deg", res.slope_deg), ("roughness_m", res.roughness_m)):
                 if arr is not None:
@@ -214,35 +252,61 @@ class Detector:
         lmap.timings_ms = timings
         return lmap
 
-    def _layer(self, view: MapView, with_slope: bool, candidates: np.ndarray | None):
-        """Evaluate one layer, only on tiles holding a candidate cell (all when None).
+    def _layer(self, view: MapView, plane_c: np.ndarray, slope: np.ndarray | None,
+               candidates: np.ndarray | None):
+        """Evaluate one layer, only on tiles holding a candidate cell (all when None, or
+        when the tiles with their halos cover over 60% of the layer: then the whole layer
+        in one pass is cheaper).
 
         Returns the layer result (NaN / 0 outside evaluated tiles) and the cells evaluated.
         """
         n = view.elevation.shape[0]
-        if candidates is None or n <= TILE:
-            if candidates is not None and not candidates.any():
-                return _skipped(n, with_slope), 0
-            return _evaluate(view, self.cfg, with_slope), n * n
-        halo = int(np.ceil(2 * self.cfg.safety_radius / view.resolution)) + 2
-        result = _skipped(n, with_slope)
-        count = 0
-        for r0 in range(0, n, TILE):
-            for c0 in range(0, n, TILE):
-                if not candidates[r0:r0 + TILE, c0:c0 + TILE].any():
-                    continue
-                win = (slice(max(r0 - halo, 0), min(r0 + TILE + halo, n)),
-                       slice(max(c0 - halo, 0), min(c0 + TILE + halo, n)))
-                part = _evaluate(view, self.cfg, with_slope, win)
-                inner = (slice(r0 - win[0].start, r0 - win[0].start + TILE),
-                         slice(c0 - win[1].start, c0 - win[1].start + TILE))
-                dst = (slice(r0, r0 + TILE), slice(c0, c0 + TILE))
-                for name in ("roughness_m", "confidence", "fail", "slope_deg"):
-                    src = getattr(part, name)
-                    if src is not None:
-                        getattr(result, name)[dst] = src[inner]
-                count += TILE * TILE
-        return result, count
+        if candidates is not None and not candidates.any():
+            return _skipped(n, slope is not None), 0
+        halo = int(np.ceil(self.cfg.safety_radius / view.resolution)) + 1
+        tiles = [] if candidates is None else _candidate_tiles(candidates, halo)
+        conf_w, d = _layer_inputs(view, plane_c, self.cfg)
+        if candidates is None or sum(_area(w) for _, w in tiles) >= 0.6 * n * n:
+            return _evaluate(conf_w, d, view.resolution, slope, self.cfg), n * n
+        result = _skipped(n, slope is not None)
+        for dst, win in tiles:
+            part = _evaluate(conf_w[win], d[win], view.resolution,
+                             None if slope is None else slope[win], self.cfg)
+            inner = tuple(slice(d.start - w.start, d.stop - w.start) for d, w in zip(dst, win))
+            for name in ("roughness_m", "confidence", "fail", "slope_deg"):
+                src = getattr(part, name)
+                if src is not None:
+                    getattr(result, name)[dst] = src[inner]
+        return result, sum(_area(d) for d, _ in tiles)
+
+
+def _candidate_tiles(candidates: np.ndarray, halo: int):
+    """(window, window + halo) slice pairs covering the TILE x TILE tiles that hold a
+    candidate: one window per 8-connected group of such tiles (its bounding box)."""
+    n = candidates.shape[0]
+    m = -(-n // TILE)
+    padded = np.zeros((m * TILE, m * TILE), bool)
+    padded[:n, :n] = candidates
+    has = padded.reshape(m, TILE, m, TILE).any(axis=(1, 3)).astype(np.uint8)
+    count, _, stats, _ = cv2.connectedComponentsWithStats(has, connectivity=8)
+    out = []
+    for x, y, w, h, _ in stats[1:count]:
+        dst = (slice(y * TILE, min((y + h) * TILE, n)), slice(x * TILE, min((x + w) * TILE, n)))
+        win = tuple(slice(max(d.start - halo, 0), min(d.stop + halo, n)) for d in dst)
+        out.append((dst, win))
+    return out
+
+
+def _area(win: tuple[slice, slice]) -> int:
+    return (win[0].stop - win[0].start) * (win[1].stop - win[1].start)
+
+
+def _bilinear_up(a: np.ndarray, f: int) -> np.ndarray:
+    """Bilinear upsampling by f on cell centres (a linear field is reproduced exactly)."""
+    if f == 1:
+        return a
+    n = a.shape[0] * f
+    return cv2.resize(a, (n, n), interpolation=cv2.INTER_LINEAR)
 
 
 def _skipped(n: int, with_slope: bool) -> _LayerResult:
@@ -259,7 +323,8 @@ def _downsample_any(mask: np.ndarray, f: int) -> np.ndarray:
     if f == 1:
         return mask
     n = mask.shape[0] // f
-    return mask.reshape(n, f, n, f).any(axis=(1, 3))
+    rows = mask.reshape(n, f, n * f).max(axis=1)
+    return rows.reshape(n, n, f).max(axis=2)
 
 
 # --------------------------------------------------------------------------- sites

@@ -65,7 +65,9 @@ class HeightfieldCaster:
         shift = (b - 1) / 2 * self.dem.resolution
         self.relief_grid = Dem(self.relief[..., 0], self.dem.resolution * b,
                                (self.dem.origin[0] + shift, self.dem.origin[1] + shift))
-        self.steep_max = float(steep.max()) if steep.size else 0.0
+        gy, gx = np.gradient(self.s, self.surface.resolution)
+        self.s_grad_max = float(np.sqrt(gx * gx + gy * gy).max())
+        self.h_range = (float(self.h.min()), float(self.h.max()))
 
     def _relief(self, rays: "_Rays", z_s: np.ndarray):
         """Max slope and relief band [lo, hi] met along each ray's segment through the
@@ -107,7 +109,7 @@ class HeightfieldCaster:
         if complex_.any():
             idx = np.flatnonzero(complex_)
             pick = lambda a: _as_column(a.reshape(-1)[idx])  # noqa: E731
-            zc = self._march(rays.subset(idx), pick(z_s), pick(lo), pick(hi))
+            zc = self._march_complex(rays.subset(idx), pick(z_s), pick(lo), pick(hi))
             z.reshape(-1)[idx] = zc.reshape(-1)[: idx.size]
         self.last_complex_fraction = float(complex_.mean())
         t = (z - np.float32(origin[2])) / rays.dz
@@ -136,18 +138,17 @@ class HeightfieldCaster:
             z1 = z1 + np.clip(step, -5.0, 5.0)
         return np.where(np.isfinite(z1), z1, z0)
 
-    def _march(self, rays: "_Rays", z_s: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """First crossing within [z_s + lo, z_s + hi], marched top-down, then refined."""
+    def _march(self, rays: "_Rays", top: np.ndarray, bottom: np.ndarray,
+               n: int) -> tuple[np.ndarray, np.ndarray]:
+        """First crossing between heights top and bottom, marched top-down in n steps,
+        then refined; returns z and whether a crossing was bracketed below `top`."""
         on = rays.on(self.dem)
-        margin = np.float32(min(self.steep_max, 1.0) * 0.1) * (hi - lo) + np.float32(2e-3)
-        top = z_s + hi + margin
-        span = (lo - hi) - 2 * margin
-        n = self.band_samples
+        span = bottom - top
         zs = np.stack([top + span * np.float32(k / n) for k in range(n + 1)])
         gs = np.stack([_lookup(self.h, *on(zk)) - zk for zk in zs])
         under = gs >= 0
         first = np.argmax(under, axis=0)[None]
-        hit = np.take_along_axis(under, first, 0)[0]
+        ok = np.take_along_axis(under, first, 0)[0] & (first[0] > 0)
         prev = np.maximum(first - 1, 0)
         z_lo, g_lo = (np.take_along_axis(a, first, 0)[0] for a in (zs, gs))
         z_hi, g_hi = (np.take_along_axis(a, prev, 0)[0] for a in (zs, gs))
@@ -157,10 +158,22 @@ class HeightfieldCaster:
             up = (gm < 0).astype(np.float32)          # the crossing lies below zm
             z_hi, g_hi = z_hi + (zm - z_hi) * up, g_hi + (gm - g_hi) * up
             z_lo, g_lo = zm + (z_lo - zm) * up, gm + (g_lo - gm) * up
-        z = _falsi(z_hi, g_hi, z_lo, g_lo)
-        at_top = first[0] == 0
-        z[at_top] = top[at_top]                        # under terrain already at the band top
-        z[~hit] = np.nan
+        return _falsi(z_hi, g_hi, z_lo, g_lo), ok
+
+    def _march_complex(self, rays: "_Rays", z_s, lo, hi) -> np.ndarray:
+        """March the local relief band; rays it fails (no crossing bracketed) are marched
+        again over the DEM's whole height range; NaN where that finds nothing either."""
+        k = np.minimum(np.float32(self.s_grad_max) * rays.tan, np.float32(0.75))
+        margin = k * (hi - lo) / (1 - k) + np.float32(2e-3)   # S varies along the band
+        z, ok = self._march(rays, z_s + hi + margin, z_s + lo - margin, self.band_samples)
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            sub = rays.subset(bad)
+            top = np.full(sub.dz.shape, self.h_range[1] + 0.01, np.float32)
+            bottom = np.full(sub.dz.shape, self.h_range[0] - 0.01, np.float32)
+            zb, okb = self._march(sub, top, bottom, 64)
+            zb[~okb] = np.nan
+            z.reshape(-1)[bad] = zb.reshape(-1)[: bad.size]
         return z
 
 

@@ -139,15 +139,16 @@ def sample_rock_diameters(cfg: RockFieldConfig, count: int, rng: np.random.Gener
 
 
 def place_rocks(cfg: RockFieldConfig, region: tuple[float, float, float, float],
-                rng: np.random.Generator) -> np.ndarray:
-    """(N, 3) non-overlapping rocks [x, y, diameter] at `cfg.density` [rocks/m²] in `region`.
+                rng: np.random.Generator, existing: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) rocks [x, y, diameter] at `cfg.density` [rocks/m²] in `region` (or
+    `cfg.region`), not overlapping each other nor `existing` (returned first).
 
     Largest rocks are placed first; a rock that finds no free spot in 50 tries is dropped.
     """
     xmin, ymin, xmax, ymax = cfg.region or region
-    count = int(round(cfg.density * (xmax - xmin) * (ymax - ymin)))
+    count = int(round(cfg.density * max(xmax - xmin, 0) * max(ymax - ymin, 0)))
     diam = np.sort(sample_rock_diameters(cfg, count, rng))[::-1]
-    placed = np.zeros((0, 3))
+    placed = np.zeros((0, 3)) if existing is None else existing
     for d in diam:
         tries = rng.uniform((xmin + d / 2, ymin + d / 2), (xmax - d / 2, ymax - d / 2), (50, 2))
         if len(placed):
@@ -198,9 +199,9 @@ def generate_world(cfg: TerrainConfig) -> World:
         z = z + crater_height(X, Y, crater)
     base = Dem(z.astype(np.float32), cfg.resolution, tuple(cfg.origin))
     rocks = np.zeros((0, 3))
-    if cfg.rocks is not None and cfg.rocks.density > 0:
-        xmin, ymin, xmax, ymax = base.extent
-        rocks = place_rocks(cfg.rocks, (xmin, ymin, xmax, ymax), rng)
+    fields = cfg.rocks if isinstance(cfg.rocks, list) else [cfg.rocks] if cfg.rocks else []
+    for field in fields:
+        rocks = place_rocks(field, base.extent, rng, rocks)
     dem = Dem(stamp_rocks(base, rocks), cfg.resolution, tuple(cfg.origin)) if len(rocks) else base
     return World(dem=dem, base=base, rocks_xyd=rocks)
 
