@@ -119,6 +119,7 @@ def query(lmap: LandingMap | None, memory: SiteMemory, x: float, y: float, radiu
         rows, cols = patch_centres(safe, lmap.clearance_m[win])
         sites = [make_site(lmap, int(r) + win[0].start, int(c) + win[1].start, dcfg, lmap.t_ns)
                  for r, c in zip(rows, cols)]
+    _adopt_ids(sites, memory, qcfg.merge_distance)
     fresh = {(round(s.x, 3), round(s.y, 3)) for s in sites}
     outside = _remembered_outside(lmap, memory, x, y, radius)
     sites += [s for s in outside if (round(s.x, 3), round(s.y, 3)) not in fresh]
@@ -132,6 +133,14 @@ def query(lmap: LandingMap | None, memory: SiteMemory, x: float, y: float, radiu
     else:
         status = NO_VALID_SITE
     return QueryResult(status, sites, coverage, x, y, radius)
+
+
+def _adopt_ids(sites: list[LandingSite], memory: SiteMemory, merge_distance: float) -> None:
+    """Give each site the id of the remembered site it coincides with (within merge_distance)."""
+    for site in sites:
+        near = min(memory.sites, key=lambda m: math.hypot(m.x - site.x, m.y - site.y), default=None)
+        if near is not None and math.hypot(near.x - site.x, near.y - site.y) <= merge_distance:
+            site.id = near.id
 
 
 def _remembered_outside(lmap, memory: SiteMemory, x, y, radius) -> list[LandingSite]:
