@@ -12,37 +12,70 @@ from pathlib import Path
 import numpy as np
 
 from navcore.config import load_detector_config, load_mission
-from navcore.errors import NavcoreError
+from navcore.errors import InvalidInput, NavcoreError
 
 log = logging.getLogger("navcore")
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """Fly a mission in the simulator and write its products."""
-    from tqdm import tqdm
-
-    from navcore.pipeline import Pipeline
-    from navcore.products import write_products
+def _source(args: argparse.Namespace):
+    """(mission, frames, count, world rocks) of a simulated flight or a recorded log."""
+    from navcore import logio
+    from navcore.config import Mission
+    from navcore.depth import range_image
     from navcore.sim.source import SimulatedFlight
 
+    if args.log:
+        mission = Mission.model_validate_json(logio.read_mission(args.log))
+        frames = logio.iter_frames(args.log)
+        return mission, frames, logio.frame_count(args.log), None
+    if not args.mission:
+        raise InvalidInput("mission", None, "give a mission file or --log FILE.mcap")
     mission = load_mission(args.mission)
-    t0 = time.perf_counter()
     flight = SimulatedFlight(mission)
+    return mission, flight.depth_frames(), len(flight.poses), len(flight.world.rocks_xyd)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Fly a mission in the simulator (or replay a log) and write its products."""
+    from tqdm import tqdm
+
+    from navcore import logio
+    from navcore.depth import range_image
+    from navcore.pipeline import Pipeline
+    from navcore.products import write_products
+
+    t0 = time.perf_counter()
+    mission, frames, total, rocks = _source(args)
     setup_s = time.perf_counter() - t0
     pipe = Pipeline(mission)
-    frames = flight.frames()
-    for _ in tqdm(range(len(flight.poses)), desc=mission.name, unit="frame",
-                  disable=args.quiet or not sys.stderr.isatty()):
-        with pipe.timer.stage("sense"):
-            image = next(frames)
-        pipe.feed(image)
-    lmap = pipe.detect()
+    recorder = logio.LogWriter(args.record, mission.model_dump_json(), {"source": "cli"}) \
+        if args.record else None
+    try:
+        for _ in tqdm(range(total), desc=mission.name, unit="frame",
+                      disable=args.quiet or not sys.stderr.isatty()):
+            with pipe.timer.stage("sense"):
+                frame = next(frames, None)
+                if frame is None:
+                    break
+                image = range_image(frame, mission.stereo_noise)
+            before = pipe._last_detect_ns
+            pipe.feed(image)
+            if recorder:
+                recorder.write_frame(frame)
+                if pipe._last_detect_ns != before:
+                    recorder.write_landing(frame.t_ns, pipe.landing)
+        lmap = pipe.detect()
+        if recorder:
+            recorder.write_landing(pipe.t_ns, lmap)
+    finally:
+        if recorder:
+            recorder.close()
     wall = time.perf_counter() - t0
     summary = {
-        "mission": mission.name, "frames": len(flight.poses),
+        "mission": mission.name, "source": "log" if args.log else "sim", "frames": pipe.map.frames,
         "points_fused": pipe.map.points_fused, "points_rejected": pipe.map.points_rejected,
-        "rocks": int(len(flight.world.rocks_xyd)), "setup_s": round(setup_s, 3),
-        "wall_s": round(wall, 3), "frames_per_s": round(len(flight.poses) / max(wall, 1e-9), 2),
+        "rocks": rocks, "setup_s": round(setup_s, 3),
+        "wall_s": round(wall, 3), "frames_per_s": round(pipe.map.frames / max(wall, 1e-9), 2),
         "labels": {name: int((lmap.label == v).sum()) for v, name in
                    enumerate(("unobserved", "safe", "hazard", "not_evaluated"))},
         "sites_current": len(lmap.sites), "sites_remembered": len(pipe.memory.sites),
@@ -52,6 +85,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     write_products(out, pipe, summary)
     print(json.dumps({"out": str(out), **{k: summary[k] for k in
                       ("frames", "wall_s", "sites_current", "sites_remembered", "labels")}}))
+    return 0
+
+
+def cmd_feed(args: argparse.Namespace) -> int:
+    """Play a recorded log into a live run's ingest WebSocket at real time x speed."""
+    from navcore.feed import feed
+
+    sent = feed(args.log, args.url, args.speed)
+    print(json.dumps({"frames_sent": sent}))
     return 0
 
 
@@ -105,8 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("run", help="fly a mission in the simulator and write products")
-    r.add_argument("mission", help="mission YAML file")
+    r = sub.add_parser("run", help="fly a mission in the simulator (or replay a log), write products")
+    r.add_argument("mission", nargs="?", help="mission YAML file")
+    r.add_argument("--log", help="replay this mcap log instead of simulating")
+    r.add_argument("--record", help="record the run to this mcap file")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
@@ -124,6 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--config", required=True, help="YAML with a detector block")
     d.add_argument("--out", help="write here instead of into run_dir")
     d.set_defaults(func=cmd_detect)
+
+    f = sub.add_parser("feed", help="play a log into a live run, emulating a vehicle")
+    f.add_argument("log", help="mcap log")
+    f.add_argument("--url", required=True, help="ws://HOST:PORT/api/v1/runs/ID/ingest?token=T")
+    f.add_argument("--speed", type=float, default=1.0, help="time factor (default 1: real time)")
+    f.set_defaults(func=cmd_feed)
 
     e = sub.add_parser("eval", help="the paper's Monte-Carlo evaluation")
     from navcore import eval as evaluation

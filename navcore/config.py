@@ -72,15 +72,17 @@ class RockFieldConfig(_Strict):
     Either a fixed `diameter` [m] or a size-frequency distribution `sfd`."""
 
     density: NonNegative = 0.2
-    diameter: Positive | None = 0.3
+    diameter: Positive | None = None  # 0.3 m when neither diameter nor sfd is given
     sfd: SizeFrequencyConfig | None = None
     margin: NonNegative = 0.05
     region: tuple[float, float, float, float] | None = None  # xmin, ymin, xmax, ymax [m]
 
     @model_validator(mode="after")
     def _one_size(self) -> "RockFieldConfig":
-        if self.sfd is not None and "diameter" in self.model_fields_set:
+        if self.sfd is not None and self.diameter is not None:
             raise ValueError("give either 'diameter' or 'sfd', not both")
+        if self.sfd is None and self.diameter is None:
+            object.__setattr__(self, "diameter", 0.3)
         return self
 
 

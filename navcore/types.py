@@ -42,6 +42,23 @@ class RangeImage:
         return np.isfinite(self.points_world[..., 2])
 
 
+@dataclass(frozen=True)
+class DepthFrame:
+    """One depth image as a stereo camera delivers it: the unit that logs and vehicle links
+    carry and replay feeds back. `navcore.depth.range_image` turns it into a RangeImage.
+
+    depth_mm : (H, W) uint16 depth along the optical axis [mm], 0 where no depth
+    intrinsics : (width, height, f, cx, cy) [px]
+    truth : the true camera pose when simulated
+    """
+
+    t_ns: int
+    pose: PoseStamped
+    depth_mm: np.ndarray
+    intrinsics: tuple[int, int, float, float, float]
+    truth: PoseStamped | None = None
+
+
 @dataclass
 class LandingSite:
     """A candidate landing site at the centre of a safe patch (or an emergency pick).

@@ -10,14 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from navcore.config import StereoNoiseConfig
+from navcore.depth import depth_sigma, range_image_from_depth, to_depth_frame
 from navcore.geometry import Intrinsics, pixel_rays
 from navcore.sim.raycast import HeightfieldCaster
-from navcore.types import PoseStamped, RangeImage
-
-
-def depth_sigma(depth_m: np.ndarray, f_px: float, noise: StereoNoiseConfig) -> np.ndarray:
-    """Depth standard deviation [m] of stereo with disparity error `noise.disparity_sigma_px`."""
-    return depth_m * depth_m * np.float32(noise.disparity_sigma_px / (f_px * noise.baseline))
+from navcore.types import DepthFrame, PoseStamped, RangeImage
 
 
 class SimulatedRangeSensor:
@@ -38,14 +34,17 @@ class SimulatedRangeSensor:
         dirs = self.rays_camera @ R.T
         return self.caster.cast(pose.position, dirs), dirs
 
+    def noisy_depth(self, pose: PoseStamped) -> np.ndarray:
+        """(H, W) float32 depth [m] perturbed by the disparity noise model; NaN: none."""
+        depth, _ = self.true_depth(pose)
+        sigma = depth_sigma(depth, self.intr.f, self.noise)
+        return depth + sigma * self.rng.standard_normal(depth.shape, dtype=np.float32)
+
     def measure(self, pose: PoseStamped) -> RangeImage:
         """A noisy range image with per-pixel height variance and pixel footprint."""
-        depth, dirs = self.true_depth(pose)
-        sigma = depth_sigma(depth, self.intr.f, self.noise)
-        noisy = depth + sigma * self.rng.standard_normal(depth.shape, dtype=np.float32)
-        origin = pose.position.astype(np.float32)
-        points = origin + noisy[..., None] * dirs
-        # a depth error moves the point along its ray; its height error is dz/ddepth = dirs_z
-        height_var = (sigma * dirs[..., 2]) ** 2
-        footprint = noisy / np.float32(self.intr.f)
-        return RangeImage(pose.t_ns, pose, points, height_var, footprint)
+        return range_image_from_depth(self.noisy_depth(pose), pose, self.intr, self.noise)
+
+    def measure_frame(self, pose: PoseStamped) -> DepthFrame:
+        """A noisy depth frame quantised to millimetres, as a stereo camera delivers it
+        (simulation knows the truth, so the estimated pose is the true pose)."""
+        return to_depth_frame(self.noisy_depth(pose), pose, self.intr, truth=pose)

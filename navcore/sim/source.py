@@ -13,7 +13,8 @@ from navcore.sim.flight import TerrainFollower, plan_waypoints, sample_trajector
 from navcore.sim.raycast import HeightfieldCaster
 from navcore.sim.sensors import SimulatedRangeSensor
 from navcore.sim.terrain import World, load_world
-from navcore.types import PoseStamped, RangeImage
+from navcore.depth import range_image
+from navcore.types import DepthFrame, PoseStamped, RangeImage
 
 
 class SimulatedFlight:
@@ -31,7 +32,13 @@ class SimulatedFlight:
             self.waypoints, mission.flight.speed, mission.flight.frame_rate,
             TerrainFollower(self.world.dem))
 
-    def frames(self) -> Iterator[RangeImage]:
-        """One range image per pose, in time order."""
+    def depth_frames(self) -> Iterator[DepthFrame]:
+        """One depth frame (uint16 mm, as logs carry it) per pose, in time order."""
         for pose in self.poses:
-            yield self.sensor.measure(pose)
+            yield self.sensor.measure_frame(pose)
+
+    def frames(self) -> Iterator[RangeImage]:
+        """One range image per pose, in time order, from the quantised depth frames, so a
+        replayed log gives the same range images."""
+        for frame in self.depth_frames():
+            yield range_image(frame, self.mission.stereo_noise)

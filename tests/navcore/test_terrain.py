@@ -55,9 +55,17 @@ def test_lookup_outside_the_grid_is_nan():
     dem = ramp_dem()
     x0, y0, x1, y1 = dem.extent
     eps = 1e-6
-    out = dem.height_at(np.array([x0 - eps, x1 + eps, 15.0, 15.0, -1e9, np.nan]),
+    out = dem.height_at(np.array([x0 - eps, x1 + eps, 15.0, 15.0, -1e9, 1e12]),
                         np.array([0.0, 0.0, y0 - eps, y1 + eps, 0.0, 0.0]))
     assert np.isnan(out).all()
+    assert np.isfinite(dem.height_at(np.array([x0, x1]), np.array([y1, y0]))).all()
+
+
+def test_lookup_at_nan_coordinates_is_nan():
+    dem = ramp_dem()
+    out = dem.height_at(np.array([np.nan, 15.0, 15.0]), np.array([0.0, np.nan, 0.0]))
+    assert np.isnan(out[:2]).all()
+    assert out[2] == pytest.approx(ramp(15.0, 0.0), abs=1e-5)
 
 
 def test_grid_convention_row_is_y_col_is_x_origin_is_cell_00():

@@ -1,0 +1,3 @@
+"""Ground station server: REST + WebSocket adapter over navcore."""
+
+API_VERSION = "v1"

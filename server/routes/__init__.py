@@ -1,0 +1,1 @@
+"""REST routes, all under /api/v1."""

@@ -1,0 +1,85 @@
+"""Runs: start (sim, log replay, live), list, inspect, control; landing queries, circles."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, status
+
+from navcore import logio
+from navcore.config import Mission
+from server.deps import Auth, LogsDep, MissionsDep, RunDep, RunsDep
+from server.runs import Conflict, NotFound
+from server.schemas import (CirclePublic, CirclePut, ControlRequest, LandingQuery,
+                            QueryResultPublic, RunCreate, RunPublic)
+from server.store import check_name
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+
+
+@router.post("", response_model=RunPublic, status_code=status.HTTP_201_CREATED,
+             dependencies=[Auth])
+def create_run(body: RunCreate, runs: RunsDep, missions: MissionsDep, logs: LogsDep) -> dict:
+    log_path = None
+    if body.source == "log":
+        if not body.log:
+            raise Conflict("source 'log' needs 'log': the name of a log in logs/")
+        log_path = logs.path(body.log)
+        mission = Mission.model_validate_json(logio.read_mission(log_path))
+        name = body.mission or mission.name
+    else:
+        if not body.mission:
+            raise Conflict(f"source '{body.source}' needs 'mission': a mission name")
+        name = check_name(body.mission, field="mission")
+        mission = missions.load(name)
+    run = runs.create(name, mission, body.source, body.speed, log_path)
+    return run.public()
+
+
+@router.get("", response_model=list[RunPublic])
+def list_runs(runs: RunsDep) -> list[dict]:
+    return [r.public() for r in runs.runs.values()]
+
+
+@router.get("/{run_id}", response_model=RunPublic)
+def get_run(run: RunDep) -> dict:
+    return run.public()
+
+
+@router.post("/{run_id}/control", response_model=RunPublic, dependencies=[Auth])
+def control_run(body: ControlRequest, run: RunDep) -> dict:
+    if body.action == "seek" and body.t_s is None:
+        raise Conflict("action 'seek' needs 't_s' [s]")
+    if body.action == "speed" and body.speed is None:
+        raise Conflict("action 'speed' needs 'speed'")
+    value = body.t_s if body.action == "seek" else body.speed
+    run.control(body.action, value)
+    return run.public()
+
+
+@router.post("/{run_id}/landing-query", response_model=QueryResultPublic, dependencies=[Auth])
+def landing_query(body: LandingQuery, run: RunDep) -> dict:
+    return run.query(body.x, body.y, body.radius, body.emergency).to_dict()
+
+
+@router.get("/{run_id}/circles", response_model=list[CirclePublic])
+def list_circles(run: RunDep) -> list[dict]:
+    return [c.public() for c in run.circles.values()]
+
+
+@router.get("/{run_id}/circles/{circle_id}", response_model=CirclePublic)
+def get_circle(circle_id: str, run: RunDep) -> dict:
+    circle = run.circles.get(check_name(circle_id, field="circle_id"))
+    if circle is None:
+        raise NotFound(f"unknown circle id '{circle_id}' in run {run.id}")
+    return circle.public()
+
+
+@router.put("/{run_id}/circles/{circle_id}", response_model=CirclePublic, dependencies=[Auth])
+def put_circle(circle_id: str, body: CirclePut, run: RunDep) -> dict:
+    cid = check_name(circle_id, field="circle_id")
+    return run.put_circle(cid, body.x, body.y, body.radius, body.emergency, body.label).public()
+
+
+@router.delete("/{run_id}/circles/{circle_id}", status_code=status.HTTP_204_NO_CONTENT,
+               dependencies=[Auth])
+def delete_circle(circle_id: str, run: RunDep) -> None:
+    run.delete_circle(check_name(circle_id, field="circle_id"))

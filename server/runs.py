@@ -1,0 +1,423 @@
+"""Run manager: each run's pipeline works in a background thread, paced at real time x speed.
+
+A run reads depth frames from its source (the simulator, a recorded log, or the live ingest
+queue), feeds the navcore pipeline, records everything to logs/<run>.mcap and tells its hub
+what changed. HTTP handlers read state under the run's lock and never wait for a frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from navcore import logio
+from navcore.config import Mission
+from navcore.depth import range_image
+from navcore.errors import InvalidInput, NavcoreError
+from navcore.pipeline import Pipeline
+from navcore.query import QueryResult, query, validate_circle
+from navcore.sim.source import SimulatedFlight
+from navcore.types import DepthFrame
+from server.hub import Hub
+from server.settings import Settings
+
+log = logging.getLogger("server.runs")
+
+ACTIVE = ("starting", "running", "paused")
+
+
+class NotFound(LookupError):
+    """An id or name that does not exist; the message names it."""
+
+
+class Conflict(RuntimeError):
+    """A request that the current state does not allow; the message says why."""
+
+
+def _yaw_deg(T: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(T[1, 0], T[0, 0])))
+
+
+class Circle:
+    """A persistent landing circle and its latest result."""
+
+    def __init__(self, cid: str, x: float, y: float, radius: float, emergency: bool, label: str):
+        self.id, self.x, self.y, self.radius = cid, x, y, radius
+        self.emergency, self.label = emergency, label
+        self.result: QueryResult | None = None
+
+    def public(self) -> dict:
+        return {"id": self.id, "x": self.x, "y": self.y, "radius": self.radius,
+                "emergency": self.emergency, "label": self.label,
+                "result": self.result.to_dict() if self.result else None}
+
+
+class Run:
+    """One flight being processed; see the module docstring."""
+
+    def __init__(self, run_id: str, mission_name: str, mission: Mission, source: str,
+                 settings: Settings, log_in: Path | None = None, speed: float = 1.0):
+        self.id = run_id
+        self.mission_name = mission_name
+        self.mission = mission
+        self.source = source
+        self.settings = settings
+        self.log_in = log_in
+        self.speed = speed
+        self.lock = threading.RLock()
+        self.hub = Hub()
+        self.pipeline = Pipeline(mission)
+        self.state = "starting"
+        self.error: str | None = None
+        self.t0_ns: int | None = None
+        self.t_ns = 0
+        self.frame_index = 0
+        self.frames_total: int | None = None
+        self.duration_ns: int | None = None
+        self.pose = None
+        self.trajectory: list[tuple[float, float, float]] = []
+        self.events: list[dict] = []
+        self.circles: dict[str, Circle] = {}
+        self.health = {"state": "nominal", "lag_ms": 0.0, "frames_dropped": 0,
+                       "map_ms": 0.0, "detect_ms": 0.0}
+        self.log_path = settings.logs_dir / f"{run_id}.mcap"
+        self.ingest: queue.Queue[DepthFrame | None] = queue.Queue(maxsize=4)
+        self._controls: queue.Queue[tuple[str, float | None]] = queue.Queue()
+        self._recorder: logio.LogWriter | None = None
+        self._recorded_until = -1
+        self._last_map_pub = 0.0
+        self._pending_box: tuple[int, int, int, int] | None = None
+        self._detect_wall = 0.0
+        self._flight: SimulatedFlight | None = None
+        self._world = None
+        self._thread = threading.Thread(target=self._work, name=f"run-{run_id}", daemon=True)
+
+    # ----------------------------------------------------------------- lifecycle
+    def start(self) -> None:
+        self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        info = {"id": self.id, "mission": self.mission_name, "source": self.source,
+                "log": self.log_in.name if self.log_in else None}
+        self._recorder = logio.LogWriter(self.log_path, self.mission.model_dump_json(), info)
+        if self.source == "sim":
+            self._flight = SimulatedFlight(self.mission)
+            poses = self._flight.poses
+            self.frames_total = len(poses)
+            self.duration_ns = poses[-1].t_ns - poses[0].t_ns
+        elif self.source == "log":
+            self.frames_total = logio.frame_count(self.log_in)
+        self._thread.start()
+
+    def control(self, action: str, value: float | None = None) -> None:
+        """Queue a control for the worker (pause, resume, stop, seek [s], speed)."""
+        if self.state not in ACTIVE:
+            raise Conflict(f"run {self.id} is {self.state}; '{action}' needs an active run")
+        if action == "seek" and self.source == "live":
+            raise Conflict("seek is not available for live runs")
+        if action == "speed":
+            self.speed = float(value)
+        self._controls.put((action, value))
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
+
+    # ----------------------------------------------------------------- worker
+    def _frames(self, start_ns: int | None) -> Iterator[DepthFrame]:
+        if self.source == "sim":
+            flight, self._flight = self._flight, None
+            if flight is None:  # replaying again after a seek: same world, same noise seed
+                flight = SimulatedFlight(self.mission, world=self._world)
+            self._world = flight.world
+            yield from flight.depth_frames()
+        elif self.source == "log":
+            yield from logio.iter_frames(self.log_in, start_ns=None)
+        else:
+            while True:
+                frame = self.ingest.get()
+                if frame is None:
+                    return
+                yield frame
+
+    def _work(self) -> None:
+        try:
+            self._set_state("running")
+            self.event("run_started", f"{self.source} run of {self.mission_name} started")
+            seek_to: int | None = None
+            while True:
+                seek_to = self._play(seek_to)
+                if seek_to is None:
+                    break
+            if self.state == "running":
+                self._set_state("finished")
+                self.event("run_finished", f"run finished after {self.frame_index} frames")
+        except Exception as err:  # noqa: BLE001 - a failed run must report, not vanish
+            log.exception("run %s failed", self.id)
+            self.error = f"{type(err).__name__}: {err}"
+            self._set_state("failed")
+            self.event("run_failed", self.error)
+        finally:
+            with self.lock:
+                if self.pipeline.landing is None and self.frame_index:
+                    self.pipeline.detect()
+            if self._recorder is not None:
+                self._recorder.close()
+
+    def _play(self, seek_to: int | None) -> int | None:
+        """Process frames from the start (fast-forwarding to `seek_to` [ns since the first
+        frame]); returns a new seek target, or None when done or stopped."""
+        if seek_to is not None:
+            with self.lock:
+                self.pipeline = Pipeline(self.mission)
+                self.frame_index, self.trajectory = 0, []
+        anchor_wall, anchor_t = time.monotonic(), None
+        for frame in self._frames(None):
+            if self.t0_ns is None:
+                self.t0_ns = frame.t_ns
+            t_rel = frame.t_ns - self.t0_ns
+            fast = seek_to is not None and t_rel < seek_to
+            if not fast:
+                if anchor_t is None:
+                    anchor_wall, anchor_t = time.monotonic(), t_rel
+                    if seek_to is not None:
+                        self.event("seeked", f"replay at {t_rel / 1e9:.1f} s", {"t_s": t_rel / 1e9})
+                action = self._wait_until(anchor_wall + (t_rel - anchor_t) / 1e9 / self.speed)
+                if action == "stop":
+                    return None
+                if isinstance(action, tuple):          # ("seek", t) or ("reanchor", None)
+                    if action[0] == "seek":
+                        return int(action[1] * 1e9)
+                    anchor_wall, anchor_t = time.monotonic(), t_rel
+                behind = time.monotonic() - anchor_wall - (t_rel - anchor_t) / 1e9 / self.speed
+                self.health["lag_ms"] = round(max(behind, 0.0) * 1e3, 1)
+                self.health["state"] = "behind" if behind > 1.0 else "nominal"
+            self._process(frame, t_rel, publish=not fast)
+        return None
+
+    def _wait_until(self, wall: float):
+        """Sleep until `wall` while obeying controls; returns 'stop', ('seek', t),
+        ('reanchor', None) after a pause or speed change, or None."""
+        result = None
+        while True:
+            try:
+                timeout = max(wall - time.monotonic(), 0.0) if self.state != "paused" else 0.2
+                action, value = self._controls.get(timeout=timeout if timeout > 0 else 0.0001)
+            except queue.Empty:
+                if self.state != "paused" and time.monotonic() >= wall:
+                    return result
+                continue
+            if action == "stop":
+                self._set_state("stopped")
+                self.event("run_stopped", "stopped by the operator")
+                return "stop"
+            if action == "pause":
+                self._set_state("paused")
+                self.event("run_paused", "paused by the operator")
+            elif action == "resume" and self.state == "paused":
+                self._set_state("running")
+                self.event("run_resumed", "resumed by the operator")
+                return ("reanchor", None)
+            elif action == "speed":
+                self.event("speed", f"speed x{value:g}", {"speed": value})
+                return ("reanchor", None)
+            elif action == "seek":
+                self._set_state("running")
+                return ("seek", value)
+
+    def _process(self, frame: DepthFrame, t_rel: int, publish: bool) -> None:
+        """Fuse one frame, record it, re-evaluate circles after a detection, publish."""
+        t_start = time.perf_counter()
+        with self.lock:
+            before = self.pipeline._last_detect_ns
+            image = range_image(frame, self.mission.stereo_noise)
+            self.pipeline.feed(image)
+            detected = self.pipeline._last_detect_ns != before
+            if detected:
+                self._detect_wall = time.monotonic()
+                self._evaluate_circles()
+            self.frame_index += 1
+            self.t_ns = t_rel
+            self.pose = frame.pose
+            x, y, z = (float(v) for v in frame.pose.position)
+            self.trajectory.append((x, y, z))
+            box = self._frame_box(image.points_world)
+        timings = self.pipeline.timer.samples
+        self.health["map_ms"] = round(timings["map"][-1], 2) if timings.get("map") else 0.0
+        if detected and timings.get("detect"):
+            self.health["detect_ms"] = round(timings["detect"][-1], 2)
+        self._record(frame, detected)
+        if publish:
+            self._publish(box, detected)
+        self.health["frame_ms"] = round((time.perf_counter() - t_start) * 1e3, 2)
+
+    def _frame_box(self, points: np.ndarray) -> tuple[int, int, int, int] | None:
+        """Global finest (rows [r0, r1), cols [c0, c1)) touched by a frame's points."""
+        z = points[..., 2]
+        ok = np.isfinite(z)
+        if not ok.any():
+            return None
+        res = self.pipeline.map.resolution
+        x, y = points[..., 0][ok], points[..., 1][ok]
+        return (int(np.floor(y.min() / res)), int(np.floor(y.max() / res)) + 1,
+                int(np.floor(x.min() / res)), int(np.floor(x.max() / res)) + 1)
+
+    def _record(self, frame: DepthFrame, detected: bool) -> None:
+        if self._recorder is None or frame.t_ns <= self._recorded_until:
+            return
+        self._recorder.write_frame(frame)
+        if detected:
+            with self.lock:
+                self._recorder.write_landing(frame.t_ns, self.pipeline.landing)
+        self._recorded_until = frame.t_ns
+
+    def _publish(self, box, detected: bool) -> None:
+        now = time.time_ns()
+        self.hub.mark("status", now)
+        self.hub.mark("pose", now)
+        if box is not None:
+            self._pending_box = box if self._pending_box is None else (
+                min(self._pending_box[0], box[0]), max(self._pending_box[1], box[1]),
+                min(self._pending_box[2], box[2]), max(self._pending_box[3], box[3]))
+        if self._pending_box and time.monotonic() - self._last_map_pub >= 1 / self.settings.map_rate_hz:
+            self.hub.mark_map(self._pending_box, now)
+            self._pending_box, self._last_map_pub = None, time.monotonic()
+        if detected:
+            self.hub.mark("landing", now)
+            self.hub.mark("sites", now)
+            for cid in list(self.circles):
+                self.hub.mark(f"circle:{cid}", now)
+
+    def _set_state(self, state: str) -> None:
+        self.state = state
+        self.hub.mark("status", time.time_ns())
+
+    # ----------------------------------------------------------------- events
+    def event(self, kind: str, message: str, data: dict | None = None) -> dict:
+        """Record an event (log, history) and push it to every client."""
+        ev = {"type": "event", "v": 1, "t_ns": self.t_ns, "kind": kind, "message": message,
+              "data": data or {}}
+        with self.lock:
+            self.events.append(ev)
+        if self._recorder is not None:
+            try:
+                self._recorder.write_event((self.t0_ns or 0) + self.t_ns, kind, message, data)
+            except Exception:  # noqa: BLE001 - a closed recorder after the run ended
+                pass
+        self.hub.event(ev)
+        return ev
+
+    # ----------------------------------------------------------------- queries
+    def landing(self):
+        """The latest landing map, re-detected when older than `query_max_age_s`."""
+        with self.lock:
+            stale = time.monotonic() - self._detect_wall > self.settings.query_max_age_s
+            if self.pipeline.landing is None or (stale and self.state in ACTIVE):
+                self.pipeline.detect()
+                self._detect_wall = time.monotonic()
+            return self.pipeline.landing
+
+    def query(self, x: float, y: float, radius: float, emergency: bool) -> QueryResult:
+        validate_circle(x, y, radius)
+        with self.lock:
+            lmap = self.landing()
+            m = self.mission
+            return query(lmap, self.pipeline.memory, x, y, radius, m.query, m.detector, emergency)
+
+    def put_circle(self, cid: str, x: float, y: float, radius: float, emergency: bool,
+                   label: str) -> Circle:
+        validate_circle(x, y, radius)
+        circle = Circle(cid, x, y, radius, emergency, label)
+        with self.lock:
+            circle.result = self.query(x, y, radius, emergency)
+            self.circles[cid] = circle
+        self.hub.mark(f"circle:{cid}", time.time_ns())
+        return circle
+
+    def delete_circle(self, cid: str) -> None:
+        with self.lock:
+            if cid not in self.circles:
+                raise NotFound(f"unknown circle id '{cid}' in run {self.id}")
+            del self.circles[cid]
+        self.hub.event({"type": "circle", "v": 1, "deleted": True,
+                        "circle": {"id": cid, "x": 0, "y": 0, "radius": 1, "emergency": False,
+                                   "label": "", "result": None}})
+
+    def _evaluate_circles(self) -> None:
+        m = self.mission
+        for c in self.circles.values():
+            c.result = query(self.pipeline.landing, self.pipeline.memory, c.x, c.y, c.radius,
+                             m.query, m.detector, c.emergency)
+
+    # ----------------------------------------------------------------- views
+    def public(self) -> dict:
+        pose = None
+        if self.pose is not None:
+            x, y, z = (float(v) for v in self.pose.position)
+            pose = {"t_ns": self.t_ns, "x": x, "y": y, "z": z,
+                    "yaw_deg": _yaw_deg(self.pose.T_world_camera)}
+        mmap = self.pipeline.map
+        counts = {"frames": self.frame_index, "points_fused": mmap.points_fused,
+                  "points_rejected": mmap.points_rejected, "events": len(self.events),
+                  "sites_remembered": len(self.pipeline.memory.sites),
+                  "circles": len(self.circles), "clients": len(self.hub)}
+        return {"id": self.id, "mission": self.mission_name, "source": self.source,
+                "state": self.state, "speed": self.speed, "t_ns": self.t_ns,
+                "duration_ns": self.duration_ns, "frame": self.frame_index,
+                "frames_total": self.frames_total, "pose": pose, "health": dict(self.health),
+                "counts": counts, "log": self.log_path.name, "error": self.error}
+
+
+class RunManager:
+    """All runs of this server process."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.runs: dict[str, Run] = {}
+        self._lock = threading.Lock()
+
+    def create(self, mission_name: str, mission: Mission, source: str, speed: float,
+               log_in: Path | None = None) -> Run:
+        with self._lock:
+            active = sum(r.state in ACTIVE for r in self.runs.values())
+            if active >= self.settings.max_runs:
+                raise Conflict(f"{active} runs are active (max_runs = {self.settings.max_runs})")
+            run_id = uuid.uuid4().hex[:10]
+            run = Run(run_id, mission_name, mission, source, self.settings, log_in, speed)
+            self.runs[run_id] = run
+        run.start()
+        return run
+
+    def get(self, run_id: str) -> Run:
+        run = self.runs.get(run_id)
+        if run is None:
+            raise NotFound(f"unknown run id '{run_id}'")
+        return run
+
+    def shutdown(self, timeout: float = 5.0) -> None:
+        """Stop every active run and wait for its log to be closed."""
+        for run in list(self.runs.values()):
+            if run.state in ACTIVE:
+                if run.source == "live":
+                    run.ingest.put(None)
+                try:
+                    run.control("stop")
+                except Conflict:
+                    pass
+        for run in list(self.runs.values()):
+            run.join(timeout)
+
+
+def check_float(name: str, value: float) -> float:
+    """Reject NaN and infinities with an error naming the field."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InvalidInput(name, value, "must be a finite number")
+    return float(value)
+
+
+__all__ = ["Run", "RunManager", "NotFound", "Conflict", "NavcoreError", "check_float"]

@@ -1,0 +1,119 @@
+"""Browser test: the real server on a free port, headless Debian chromium driven by Playwright.
+
+Loads the console, starts a sim run, waits for the map to appear, draws a landing circle and
+waits for a site to be listed. Screenshots are kept in tests/e2e/artifacts/.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = Path(__file__).parent / "artifacts"
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and os.environ.get("E2E_REQUIRED") != "1",
+                                reason="Debian chromium is not installed (CI installs it)")
+
+MISSION = """\
+# A small rock field for the browser test.
+name: e2e
+terrain:
+  size: [24.0, 24.0]
+  resolution: 0.04
+  plane: {slope_deg: 3.0}
+  rocks: {density: 0.05, diameter: 0.4}
+  seed: 3
+flight:
+  waypoints: [[4.0, 12.0, 5.5], [20.0, 12.0, 5.5]]
+  speed: 2.0
+  frame_rate: 2.0
+camera: {width: 320, height: 240, hfov_deg: 100}
+map: {layers: 3, resolution: 0.08, size: 256}
+detector: {roughness_max: 0.08}
+pipeline: {detect_period: 1.0}
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture()
+def server(tmp_path):
+    missions = tmp_path / "missions"
+    missions.mkdir()
+    (missions / "e2e.yaml").write_text(MISSION)
+    port = _free_port()
+    env = {**os.environ, "LANDING_API_TOKEN": "e2e-token", "LANDING_MISSIONS_DIR": str(missions),
+           "LANDING_LOGS_DIR": str(tmp_path / "logs"), "LANDING_DEMO_MISSION": "",
+           "LANDING_VIEWER_PORT": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", str(port)], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/api/v1/health", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.3)
+    else:
+        proc.kill()
+        pytest.fail(f"server did not start: {proc.stdout.read().decode()[-2000:]}")
+    yield url
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def test_console_run_circle_site(server):
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            page.goto(f"{server}/#token=e2e-token")
+            page.get_by_test_id("mission-item").filter(has_text="e2e").first.click()
+            page.get_by_test_id("start-run").click()
+            page.wait_for_function("() => window.consoleState && window.consoleState.mapCells > 500",
+                                   timeout=60_000)
+            page.screenshot(path=str(ARTIFACTS / "console_map.png"))
+            canvas = page.get_by_test_id("map-canvas")
+            box = canvas.bounding_box()
+            # a circle around the middle of the flight line: world (12, 12)
+            cx, cy = page.evaluate("() => window.consoleState.worldToScreen(12, 12)")
+            edge_x, _ = page.evaluate("() => window.consoleState.worldToScreen(15, 12)")
+            page.keyboard.down("Shift")
+            page.mouse.move(box["x"] + cx, box["y"] + cy)
+            page.mouse.down()
+            page.mouse.move(box["x"] + edge_x, box["y"] + cy, steps=8)
+            page.mouse.up()
+            page.keyboard.up("Shift")
+            page.get_by_test_id("circle-item").first.wait_for(timeout=20_000)
+            page.get_by_test_id("site-row").first.wait_for(timeout=60_000)
+            status = page.get_by_test_id("circle-status").first.inner_text()
+            page.screenshot(path=str(ARTIFACTS / "console_circle.png"))
+        finally:
+            browser.close()
+    assert "ok" in status.lower()
+    assert not errors, errors
