@@ -69,9 +69,9 @@ class LandingMap:
 # --------------------------------------------------------------------------- kernels
 def disk(radius_cells: float) -> np.ndarray:
     """(2r+1, 2r+1) float32 mask of the cells whose centres lie within radius_cells."""
-    r = int(np.floor(radius_cells))
+    r = int(np.floor(radius_cells + 1e-9))
     u = np.arange(-r, r + 1)
-    return (u[None, :] ** 2 + u[:, None] ** 2 <= radius_cells**2 + 1e-9).astype(np.float32)
+    return (u[None, :] ** 2 + u[:, None] ** 2 <= radius_cells**2 + 1e-6).astype(np.float32)
 
 
 def disk_max(a: np.ndarray, radius_cells: float, minimum: bool = False) -> np.ndarray:
@@ -81,8 +81,8 @@ def disk_max(a: np.ndarray, radius_cells: float, minimum: bool = False) -> np.nd
     where its half-width w changes, and dilating by a union is the max of the dilations by
     its parts; each rectangle is separable, so this costs a few box passes, not r² reads.
     """
-    r = int(np.floor(radius_cells))
-    half = [int(np.floor(np.sqrt(max(radius_cells**2 + 1e-9 - d * d, 0)))) for d in range(r + 1)]
+    r = int(np.floor(radius_cells + 1e-9))
+    half = [int(np.floor(np.sqrt(max(radius_cells**2 + 1e-6 - d * d, 0)))) for d in range(r + 1)]
     ends = [d for d in range(r + 1) if d == r or half[d + 1] != half[d]]
     op = cv2.erode if minimum else cv2.dilate
     fill = np.finfo(np.float32).max if minimum else -np.finfo(np.float32).max
@@ -361,6 +361,8 @@ def make_site(lmap: LandingMap, row: int, col: int, cfg: DetectorConfig, t_ns: i
 
 def patch_centres(safe: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) of the cell with the largest distance in each 8-connected safe patch."""
+    if safe.size == 0 or not safe.any():
+        return np.zeros(0, int), np.zeros(0, int)
     n_labels, labels = cv2.connectedComponents(safe.astype(np.uint8), connectivity=8)
     if n_labels <= 1:
         return np.zeros(0, int), np.zeros(0, int)

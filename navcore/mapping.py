@@ -147,16 +147,27 @@ class MultiResolutionMap:
         mx, my = (_wrap(c + np.int32(int(o) % size), size) for c, o in zip((cx, cy), self.start))
         lod = self._lod(footprint, keep)
         sums = self._cell_sums(mx, my, keep, w, wz, lod)
-        coarser = None
+        coarser = old_coarser = None
         for k, (layer, (sw, swz, cnt)) in enumerate(zip(self.layers, sums)):
             touched = np.flatnonzero(cnt)
             if touched.size == 0:
                 break
-            base = 0.0 if coarser is None else coarser.reshape(-1)[touched]
+            old_mean = layer.mean.copy() if k + 1 < self.n_layers else None
+            if coarser is None:
+                base = 0.0
+            else:
+                base = coarser.reshape(-1)[touched]
+                # keep each updated cell's prior height: its residual was taken against the
+                # coarser estimate before this update, so shift it by that estimate's change
+                shift = base - old_coarser.reshape(-1)[touched]
+                layer.mean.reshape(-1)[touched] -= np.where(
+                    layer.count.reshape(-1)[touched] > 0, shift, 0).astype(np.float32)
             _kalman_update(layer, touched, sw[touched], swz[touched] - base * sw[touched],
                            cnt[touched])
-            est = layer.mean if coarser is None else coarser + layer.mean
-            coarser = _upsample(est, 2) if k + 1 < self.n_layers else None
+            if k + 1 < self.n_layers:
+                new_est = layer.mean if coarser is None else coarser + layer.mean
+                old_est = old_mean if old_coarser is None else old_coarser + old_mean
+                coarser, old_coarser = _upsample(new_est, 2), _upsample(old_est, 2)
         self.points_fused += n_ok
         return n_ok
 

@@ -13,8 +13,9 @@ same name when their shape changes):
   /vehicle            frame axes at the camera pose T_world_camera
   /vehicle/frustum    camera frustum (OpenCV convention, like navcore's camera frame)
   /trajectory         line segments through the camera positions so far
-  /sites/current      green points: sites of the latest landing map
-  /sites/remembered   blue points: remembered sites no longer in the latest landing map
+  /sites/current      green balls on pins: sites of the latest landing map
+  /sites/remembered   blue balls on pins: remembered sites no longer in the latest landing map
+  /sites/pins         the pins (PIN_M tall, from the site's ground point up)
   /circles            line loops of the landing circles at terrain height, coloured by status
 
 World frame as everywhere: x east, y north, z up, metres. viser's add_mesh_simple takes one
@@ -47,12 +48,13 @@ NOT_EVALUATED_RGB = (230, 210, 40)
 GREY_RANGE = (90, 210)            # observed, not (yet) labelled: grey ramp low -> high [0-255]
 SITE_RGB = (120, 255, 90)
 REMEMBERED_RGB = (60, 110, 255)
-TRAJECTORY_RGB = (255, 255, 255)
+TRAJECTORY_RGB = (40, 40, 70)
 VEHICLE_RGB = (255, 170, 0)
-CIRCLE_RGB = {"ok": (0, 220, 255), "insufficient_data": (255, 150, 0),
+CIRCLE_RGB = {"ok": (0, 220, 255), "insufficient_data": (255, 110, 0),
               "no_valid_site": (255, 0, 200), None: (235, 235, 235)}
 CIRCLE_SEGMENTS = 64
 LIFT_M = 0.05                     # circles and sites float this far above the terrain [m]
+PIN_M = 1.0                       # height of a site's pin [m]
 
 
 # --------------------------------------------------------------------------- pure geometry
@@ -175,11 +177,22 @@ def srgb_to_linear_u8(rgb: np.ndarray) -> np.ndarray:
     return np.rint(lin * 255.0).astype(np.uint8)
 
 
+def shade_colors(colors: np.ndarray, normals: np.ndarray, ambient: float = 0.55,
+                 sun_dir: tuple[float, float, float] = (-1.0, 1.0, 2.0)) -> np.ndarray:
+    """(V, 3) uint8 colours darkened by a hillshade: ambient + (1 - ambient) * max(n . sun, 0),
+    the sun (unit of `sun_dir`) high in the north-west as on maps."""
+    sun = np.asarray(sun_dir, np.float64)
+    lam = np.clip(np.asarray(normals, np.float64) @ (sun / np.linalg.norm(sun)), 0.0, 1.0)
+    factor = ambient + (1.0 - ambient) * lam
+    return np.clip(np.rint(colors * factor[:, None]), 0, 255).astype(np.uint8)
+
+
 def encode_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray,
-               normals: np.ndarray | None = None) -> bytes:
+               normals: np.ndarray | None = None, unlit: bool = False) -> bytes:
     """A binary glTF 2.0 with one triangle mesh: POSITION, NORMAL, COLOR_0 (sRGB `colors`
     converted to linear), uint32 indices, and a rough, non-metallic, double-sided material
-    whose base colour is white so the vertex colours show as they are."""
+    whose base colour is white so the vertex colours show as they are; `unlit` adds
+    KHR_materials_unlit (colours shown exactly, no scene lighting)."""
     vertices = np.ascontiguousarray(vertices, np.float32)
     faces = np.ascontiguousarray(faces, np.uint32)
     if normals is None:
@@ -199,8 +212,10 @@ def encode_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray,
                                     "indices": 3, "material": 0, "mode": 4}]}],
         "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1],
                                                 "metallicFactor": 0.0, "roughnessFactor": 0.9},
-                       "doubleSided": True}],
+                       "doubleSided": True,
+                       **({"extensions": {"KHR_materials_unlit": {}}} if unlit else {})}],
         "buffers": [{"byteLength": sum(len(c) for c in chunks)}],
+        **({"extensionsUsed": ["KHR_materials_unlit"]} if unlit else {}),
         "bufferViews": [
             {"buffer": 0, "byteOffset": offsets[0], "byteLength": len(chunks[0]), "target": 34962},
             {"buffer": 0, "byteOffset": offsets[1], "byteLength": len(chunks[1]), "target": 34962},
@@ -335,10 +350,12 @@ class Viewer:
       viser try the next ones, so read the real one from `url` / `port`).
     period_s: refresh period of the background thread [s].
     max_mesh_side: the terrain mesh keeps at most this many vertices per side.
+    runs: optional run manager (anything with a `runs` dict); while no run is selected with
+      `show`, the viewer shows its newest run.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, period_s: float = 1.0,
-                 max_mesh_side: int = 256):
+                 max_mesh_side: int = 256, runs=None):
         if not 0 <= int(port) <= 65535:
             raise ValueError(f"port must be in [0, 65535] (got {port})")
         if not period_s > 0:
@@ -347,6 +364,7 @@ class Viewer:
             raise ValueError(f"max_mesh_side must be >= 2 (got {max_mesh_side})")
         self.host, self._port, self.period_s = host, int(port), float(period_s)
         self.max_mesh_side = int(max_mesh_side)
+        self._runs = runs
         self._server = None
         self._run = None
         self._select_lock = threading.Lock()
@@ -386,10 +404,13 @@ class Viewer:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        if self._server is not None:
-            self._server.stop()
-            self._server = None
-        self._handles.clear()
+        with self._refresh_lock:                # not while a refresh() draws
+            if self._server is not None:
+                self._server.stop()
+                self._server = None
+            self._handles.clear()
+            self._drawn_run, self._terrain_key, self._terrain_grid = None, None, None
+            self._camera_placed = False
 
     @property
     def port(self) -> int:
@@ -398,20 +419,31 @@ class Viewer:
 
     @property
     def url(self) -> str:
-        """http://host:port of viser's client (127.0.0.1 when bound to all interfaces)."""
-        host = "127.0.0.1" if self.host in ("", "0.0.0.0", "::") else self.host
+        """http://host:port of viser's client, with the host it binds to: a wildcard
+        (0.0.0.0, [::]) stays as it is, for a client to replace by the host it reached."""
+        host = self.host or "0.0.0.0"
         host = f"[{host}]" if ":" in host else host
         return f"http://{host}:{self.port}"
 
     # ----------------------------------------------------------------- selection
+    def current(self):
+        """The run on display: the selected one, else the newest of `runs`, else None."""
+        with self._select_lock:
+            run = self._run
+        if run is None and self._runs is not None:
+            newest = list(getattr(self._runs, "runs", {}).values())[-1:]
+            run = newest[0] if newest else None
+        return run
+
     @property
     def run_id(self) -> str | None:
-        run = self._run
+        run = self.current()
         return None if run is None else str(run.id)
 
     def show(self, run) -> None:
-        """Display `run` (a server.runs.Run, or any object with the same attributes);
-        None clears the scene. The scene is redrawn at once by the refresh thread."""
+        """Display `run` (a server.runs.Run, or any object with the same attributes); None
+        drops the selection (back to the newest run of `runs`, or an empty scene). The
+        scene is redrawn at once by the refresh thread."""
         with self._select_lock:
             self._run = run
         self._wake.set()
@@ -431,12 +463,11 @@ class Viewer:
 
     def refresh(self) -> bool:
         """Redraw the scene from the selected run once; False when nothing is shown."""
-        if self._server is None:
-            raise RuntimeError("Viewer.refresh() before start()")
         with self._refresh_lock:
+            if self._server is None:
+                raise RuntimeError("Viewer.refresh() before start() or after stop()")
             t0 = time.perf_counter()
-            with self._select_lock:
-                run = self._run
+            run = self.current()
             if run is None or str(run.id) != self._drawn_run:
                 self._clear()
                 self._drawn_run = None if run is None else str(run.id)
@@ -450,7 +481,7 @@ class Viewer:
             return True
 
     def _clear(self) -> None:
-        for handle in self._handles.values():
+        for handle in reversed(list(self._handles.values())):   # children before parents
             try:
                 handle.remove()
             except Exception:  # noqa: BLE001 - already gone on the client
@@ -464,13 +495,12 @@ class Viewer:
         if snap.mmap is not None:
             self._draw_terrain(snap)
             self._terrain_key = snap.terrain_key
-            if not self._camera_placed:
+            if not self._camera_placed and "/terrain" in self._handles:
                 self._place_camera(snap)
         self._draw_vehicle(snap)
-        self._draw_lines("/trajectory",
-                         polyline_segments(np.asarray(snap.trajectory, np.float64)), TRAJECTORY_RGB, 2.0)
-        self._draw_points("/sites/current", snap.sites, SITE_RGB, 0.35)
-        self._draw_points("/sites/remembered", snap.remembered, REMEMBERED_RGB, 0.3)
+        path = polyline_segments(np.asarray(snap.trajectory, np.float64))
+        self._draw_lines("/trajectory", path, TRAJECTORY_RGB, 2.0)
+        self._draw_sites(snap)
         self._draw_circles(snap)
         n_sites, n_mem = len(snap.sites), len(snap.remembered)
         self._set_status(f"**Run** `{snap.run_id}` · {snap.state} · frame {snap.frame}  \n"
@@ -492,7 +522,8 @@ class Viewer:
             if handle is not None:
                 handle.visible = False
             return
-        glb = encode_glb(vertices, faces, colors)
+        normals = vertex_normals(vertices, faces)
+        glb = encode_glb(vertices, faces, shade_colors(colors, normals), normals, unlit=True)
         if handle is None:
             self._handles["/terrain"] = self._server.scene.add_glb(
                 "/terrain", glb, cast_shadow=False, receive_shadow=False)
@@ -574,13 +605,24 @@ class Viewer:
             if handle is not None:
                 handle.visible = False
             return
-        pts = np.asarray(points, np.float32) + np.float32([0, 0, size_m / 2 + LIFT_M])
+        pts = np.asarray(points, np.float32)
         if handle is None:
             self._handles[name] = self._server.scene.add_point_cloud(
                 name, pts, np.asarray(rgb, np.uint8), point_size=size_m, point_shape="circle",
                 precision="float32")
         else:
             handle.points, handle.visible = pts, True
+
+    def _draw_sites(self, snap: Snapshot) -> None:
+        """A pin per site, PIN_M tall, with a ball on top: green current, blue remembered."""
+        lift = np.float32([0.0, 0.0, PIN_M])
+        self._draw_points("/sites/current", snap.sites + lift, SITE_RGB, 0.4)
+        self._draw_points("/sites/remembered", snap.remembered + lift, REMEMBERED_RGB, 0.35)
+        base = np.concatenate([snap.sites, snap.remembered]).astype(np.float32)
+        pins = np.stack([base + np.float32([0, 0, LIFT_M]), base + lift], axis=1)
+        rgb = np.array([SITE_RGB] * len(snap.sites) + [REMEMBERED_RGB] * len(snap.remembered),
+                       np.uint8).reshape(-1, 3)
+        self._draw_lines("/sites/pins", pins, None, 3.0, np.repeat(rgb[:, None], 2, axis=1))
 
     def _draw_circles(self, snap: Snapshot) -> None:
         if not snap.circles:

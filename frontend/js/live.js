@@ -21,8 +21,8 @@ export function connectRun(runId) {
     if (mapView) mapView.hasFitted = false;
   }
   state.runId = runId;
+  if (!runId) { state.streamState = 'idle'; bus.emit('run'); bus.emit('status'); bus.emit('circles'); bus.emit('events'); return; }
   setMode('live');
-  if (!runId) { bus.emit('run'); return; }
   stream = new RunStream(runId, { onJson, onBinary, onState });
   stream.connect();
   bus.emit('run');
@@ -152,7 +152,17 @@ function onBinary(header, payload) {
 
 // --------------------------------------------------------------------------- runs
 export async function startRun(body) {
-  const run = await post('/runs', body);
+  // drop the current run at once, so nothing on screen (or in consoleState) is mistaken for the new one
+  const previous = state.runId;
+  connectRun(null);
+  let run;
+  try {
+    run = await post('/runs', body);
+  } catch (err) {
+    if (previous) connectRun(previous);
+    throw err;
+  }
+  mapView?.clearLive();
   if (body.source === 'log') state.runLogs[run.id] = body.log;
   connectRun(run.id);
   state.run = run;

@@ -36,7 +36,10 @@ function initTokenUi() {
     showAlert('ok', 'token saved in this browser');
     reconnect();
   });
-  $('#token-show').addEventListener('click', () => { input.type = input.type === 'password' ? 'text' : 'password'; });
+  $('#token-show').addEventListener('click', () => {
+    input.type = input.type === 'password' ? 'text' : 'password';
+    $('#token-show').textContent = input.type === 'password' ? 'show' : 'hide';
+  });
   onUnauthorized((path) => {
     $('#token-form').classList.add('needs-token');
     showAlert('error', `401 Unauthorized (${path}): the API token is missing or wrong. Open the console link the server printed (…/#token=…) or paste the token in the field at the top right.`,
@@ -61,6 +64,7 @@ function initMap() {
     editable: () => canEditCircles(),
     onCursor: renderCursor,
     onFollowChange: () => bus.emit('follow'),
+    onCannotEdit: () => showAlert('warn', 'Landing circles belong to a run: connect to a run (run list) or switch the map to Plan with a mission selected.', { key: 'cannot-edit' }),
   });
   initLive(mapView);
   const o = mapView.options;
@@ -208,6 +212,8 @@ function exposeState() {
     get drawMs() { return mapView.frameMs; },
     /** canvas CSS pixel of world (x, y) */
     worldToCanvas: (x, y) => mapView.view.toScreen(x, y),
+    /** same as worldToCanvas: CSS px relative to the canvas' top-left corner */
+    worldToScreen: (x, y) => mapView.view.toScreen(x, y),
     canvasToWorld: (sx, sy) => mapView.view.toWorld(sx, sy),
   };
 }

@@ -122,7 +122,8 @@ export class MapView {
 
   /** Centre on (x, y) when following; only when it leaves the middle of the view. */
   follow(x, y) {
-    if (!this.options.follow || this.drag) return;
+    // never move the view under an operator who is about to draw or edit
+    if (!this.options.follow || this.drag || this.shiftDown || this.tool === 'circle') return;
     const [sx, sy] = this.view.toScreen(x, y);
     const mx = this.view.width * 0.3, my = this.view.height * 0.3;
     if (sx < mx || sx > this.view.width - mx || sy < my || sy > this.view.height - my) {
@@ -165,6 +166,9 @@ export class MapView {
       this.requestDraw();
     });
     c.addEventListener('contextmenu', (e) => e.preventDefault());
+    window.addEventListener('keydown', (e) => { if (e.key === 'Shift') this.shiftDown = true; });
+    window.addEventListener('keyup', (e) => { if (e.key === 'Shift') this.shiftDown = false; });
+    window.addEventListener('blur', () => { this.shiftDown = false; });
     new ResizeObserver(() => this.resize()).observe(c);
   }
 
@@ -192,7 +196,9 @@ export class MapView {
     const [sx, sy] = this._pt(e);
     const [wx, wy] = this.view.toWorld(sx, sy);
     this.canvas.setPointerCapture?.(e.pointerId);
-    const creating = (e.shiftKey || this.tool === 'circle') && this.hooks.editable?.();
+    const wantsCircle = e.shiftKey || this.tool === 'circle';
+    const creating = wantsCircle && this.hooks.editable?.();
+    if (wantsCircle && !creating) this.hooks.onCannotEdit?.();
     if (creating) {
       this.drag = { kind: 'create', sx, sy, wx, wy, draft: { x: wx, y: wy, radius: 0 } };
       return;

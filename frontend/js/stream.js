@@ -2,7 +2,7 @@
 // handled strictly in arrival order (binary frames are inflated asynchronously), with
 // reconnection after a drop (not after 4401 wrong token or 4404 unknown run).
 
-import { streamUrl, reportUnauthorized } from './api.js';
+import { streamUrl, reportUnauthorized, request } from './api.js';
 import { unpack } from './link.js';
 
 export class RunStream {
@@ -37,7 +37,8 @@ export class RunStream {
     ws.binaryType = 'arraybuffer';
     this.ws = ws;
     this.h.onState?.('connecting');
-    ws.onopen = () => { if (gen === this.generation) { this.retry = 0; this.h.onState?.('open'); } };
+    let opened = false;
+    ws.onopen = () => { if (gen === this.generation) { opened = true; this.retry = 0; this.h.onState?.('open'); } };
     ws.onmessage = (ev) => {
       if (gen !== this.generation) return;
       const data = ev.data;
@@ -54,11 +55,38 @@ export class RunStream {
         this.h.onState?.('unauthorized', ev.reason);
       } else if (ev.code === 4404) {
         this.h.onState?.('gone', ev.reason);
+      } else if (!opened && !this.closedByUs) {
+        // The server refuses the handshake before accepting it, so the browser sees 1006, not
+        // 4401/4404: ask the REST API what is wrong.
+        this._diagnose(gen);
       } else {
         this.h.onState?.('closed', ev.reason || `code ${ev.code}`);
         if (!this.closedByUs) this._schedule();
       }
     };
+  }
+
+  /**
+   * Why a handshake failed: an invalid control request is authorised (401) and resolved
+   * (404) before its body is validated (422), and changes nothing.
+   */
+  async _diagnose(gen) {
+    let status = 0;
+    try {
+      await request('POST', `/runs/${encodeURIComponent(this.runId)}/control`, { action: '' });
+    } catch (err) {
+      status = err.status;
+    }
+    if (gen !== this.generation) return;
+    if (status === 401) {
+      reportUnauthorized(`stream of run ${this.runId}`);
+      this.h.onState?.('unauthorized', 'missing or wrong token');
+    }
+    else if (status === 404) this.h.onState?.('gone', `unknown run id '${this.runId}'`);
+    else {
+      this.h.onState?.('closed', status ? 'handshake refused' : 'server unreachable');
+      this._schedule();
+    }
   }
 
   async _handle(data) {

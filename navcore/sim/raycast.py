@@ -74,7 +74,7 @@ class HeightfieldCaster:
         global band around z_s, sampled every block (nearest; one block of slack)."""
         on_r = rays.on(self.relief_grid)
         length = (self.band[1] - self.band[0]) * float(np.nanmax(rays.tan, initial=0.0))
-        n = int(np.ceil(length / self.relief_grid.resolution)) + 2
+        n = min(int(np.ceil(length / self.relief_grid.resolution)) + 2, 64)
         samples = [_nearest(self.relief, *on_r(z_s + np.float32(dz)))
                    for dz in np.linspace(self.band[1], self.band[0], n)]
         steep = np.maximum.reduce([r[..., 0] for r in samples])
@@ -113,7 +113,7 @@ class HeightfieldCaster:
             z.reshape(-1)[idx] = zc.reshape(-1)[: idx.size]
         self.last_complex_fraction = float(complex_.mean())
         t = (z - np.float32(origin[2])) / rays.dz
-        t[~(t > 0)] = np.nan
+        t[~(t > 0) | (d[..., 2] >= 0)] = np.nan          # upward or horizontal rays never hit
         return t.reshape(-1)[:n].reshape(shape)
 
     def _surface_hit(self, rays: "_Rays", origin: np.ndarray) -> np.ndarray:
@@ -122,16 +122,18 @@ class HeightfieldCaster:
         if not np.isfinite(below):
             below = float(np.mean(self.s))
         z0 = np.full(rays.dz.shape, below, dtype=np.float32)
-        return self._secant(rays.on(self.surface), z0, steps=4, grid=self.s)
+        return self._secant(rays.on(self.surface), z0, steps=4, grid=self.s, edge=True)
 
     def _secant(self, on, z0: np.ndarray, steps: int | None = None,
-                grid: np.ndarray | None = None) -> np.ndarray:
-        """Secant iteration on g(z) = grid(p(z)) - z starting at z0 (branch-free)."""
+                grid: np.ndarray | None = None, edge: bool = False) -> np.ndarray:
+        """Secant iteration on g(z) = grid(p(z)) - z starting at z0 (branch-free); `edge`
+        extends the grid by its edge values (the smooth surface) instead of NaN."""
         grid = self.h if grid is None else grid
-        g0 = _lookup(grid, *on(z0)) - z0
+        look = _lookup_edge if edge else _lookup
+        g0 = look(grid, *on(z0)) - z0
         z1 = z0 + g0
         for _ in range(self.secant_steps if steps is None else steps):
-            g1 = _lookup(grid, *on(z1)) - z1
+            g1 = look(grid, *on(z1)) - z1
             dg = g1 - g0
             step = -g1 * (z1 - z0) * dg / (dg * dg + np.float32(1e-12))
             z0, g0 = z1, g1
@@ -165,7 +167,10 @@ class HeightfieldCaster:
         again over the DEM's whole height range; NaN where that finds nothing either."""
         k = np.minimum(np.float32(self.s_grad_max) * rays.tan, np.float32(0.75))
         margin = k * (hi - lo) / (1 - k) + np.float32(2e-3)   # S varies along the band
-        z, ok = self._march(rays, z_s + hi + margin, z_s + lo - margin, self.band_samples)
+        # samples at most ~2 DEM cells apart along the ray (at least band_samples, at most 48)
+        reach = float(np.nanmax((hi - lo + 2 * margin) * rays.tan, initial=0.0))
+        n = int(np.clip(np.ceil(reach / (2 * self.dem.resolution)), self.band_samples, 48))
+        z, ok = self._march(rays, z_s + hi + margin, z_s + lo - margin, n)
         if not ok.all():
             bad = np.flatnonzero(~ok)
             sub = rays.subset(bad)
@@ -236,6 +241,11 @@ def _lookup(grid: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
     """Bilinear values of `grid` at fractional (col, row); NaN outside."""
     return cv2.remap(grid, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=np.nan)
+
+
+def _lookup_edge(grid: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
+    """Bilinear values of `grid`, extended beyond its border by the edge values."""
+    return cv2.remap(grid, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def _nearest(grid: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:

@@ -50,9 +50,9 @@ class Dem:
         """Bilinear height [m] at world (x, y); NaN outside the grid. Shapes broadcast."""
         c, r = self.cell_coords(x, y)
         rows, cols = self.shape
-        inside = (c >= 0) & (c <= cols - 1) & (r >= 0) & (r <= rows - 1)
-        c = np.clip(c, 0, cols - 1)
-        r = np.clip(r, 0, rows - 1)
+        inside = (c >= 0) & (c <= cols - 1) & (r >= 0) & (r <= rows - 1)  # False for NaN
+        c = np.where(inside, c, 0.0)
+        r = np.where(inside, r, 0.0)
         c0 = np.minimum(np.floor(c).astype(np.int64), max(cols - 2, 0))
         r0 = np.minimum(np.floor(r).astype(np.int64), max(rows - 2, 0))
         fc, fr = c - c0, r - r0

@@ -25,8 +25,8 @@ def _public(viewer) -> dict:
 @router.get("", responses={404: {"description": DISABLED}})
 def get_viewer(request: Request) -> dict:
     """The viewer's address and the run it shows: `{"url", "port", "run_id"}` (`run_id` null
-    when none is selected). `url` names 127.0.0.1 when viser listens on all interfaces; a
-    browser elsewhere should use its own host name with `port`."""
+    when no run is shown). When viser listens on all interfaces the host in `url` is the
+    wildcard (0.0.0.0 or [::]): a browser replaces it with the host it reached us by."""
     return _public(_viewer(request))
 
 

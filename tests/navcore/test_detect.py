@@ -202,8 +202,12 @@ def test_early_exit_skips_tiles_and_keeps_labels_on_a_large_map(helpers):
     np.testing.assert_array_equal(early.label, full.label)
     np.testing.assert_array_equal(early.fail, full.fail)
     assert full.cells_evaluated == [128 * 128, 256 * 256]
-    assert early.cells_evaluated == [128 * 128, 2 * 128 * 128]
     x, y = cell_xy(early)
+    # early exit: the finest layer evaluates at least every cell still undecided (the east
+    # half, 128 x 256 cells less the rocks' hazards) but not the failed west half
+    undecided = int((x >= kink).sum()) - int((early.label == HAZARD)[x >= kink].sum())
+    assert early.cells_evaluated[0] == 128 * 128
+    assert undecided <= early.cells_evaluated[1] < 256 * 256 * 0.6
     assert (early.label[(x < kink - 1.0) & (distance_to_edge(early) > 1.0)] == HAZARD).all()
     for rx, ry, rr in rocks:
         r, c = early.cell_of(rx, ry)

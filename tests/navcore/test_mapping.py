@@ -217,8 +217,6 @@ def test_invalid_points_are_rejected_and_counted():
     pts = np.array([r[0] for r in rows], float)
     var = np.array([r[1] for r in rows], float)
     fp = np.array([r[2] for r in rows], float)
-    with np.errstate(all="raise"):
-        pass
     assert m.fuse_points(pts, var, fp) == 1
     assert m.points_rejected == len(rows) - 1 and m.points_fused == 1
     for layer in m.layers:

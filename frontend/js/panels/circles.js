@@ -3,7 +3,7 @@
 // kept in the browser and sent to the next run of the mission.
 
 import { state, bus, savePlannedCircles } from '../state.js';
-import { el, setChildren, $, fmt } from '../util.js';
+import { el, setChildren, $, fmt, throttle } from '../util.js';
 import { putCircle, deleteCircle, circlesForMap } from '../live.js';
 import { alertError } from '../alerts.js';
 
@@ -12,7 +12,8 @@ const items = new Map(); // id -> li
 
 export function initCircles(view) {
   mapView = view;
-  for (const t of ['circles', 'mode', 'run', 'mission', 'status']) bus.on(t, render);
+  for (const t of ['circles', 'mode', 'run', 'mission']) bus.on(t, render);
+  bus.on('status', throttle(render, 1000));
   render();
 }
 
@@ -55,7 +56,7 @@ function build(c) {
       label,
       el('span', { class: 'badge ci-status', dataset: { testid: 'circle-status' } }, ''),
       el('label', { class: 'ci-em' }, emergency, 'emergency'),
-      el('button', { class: 'icon ci-goto', title: 'centre the map on this circle' }, '⌖'),
+      el('button', { class: 'icon ci-goto', title: 'centre the map on this circle' }, 'go'),
       el('button', { class: 'icon danger ci-delete', title: 'delete this circle', dataset: { testid: 'circle-delete' } }, '✕')),
     el('div', { class: 'ci-geo muted' }),
     el('div', { class: 'ci-result' }));

@@ -1,12 +1,12 @@
 // Events list, camera image area and the 3D viewer iframe.
 
-import { get } from '../api.js';
+import { get, put } from '../api.js';
 import { state, bus } from '../state.js';
-import { el, setChildren, $, fmtTime } from '../util.js';
+import { el, setChildren, $, fmtTime, throttle } from '../util.js';
 
 // --------------------------------------------------------------------------- events
 export function initEvents() {
-  bus.on('events', renderEvents);
+  bus.on('events', throttle(renderEvents, 300));
   bus.on('run', renderEvents);
   renderEvents();
 }
@@ -26,7 +26,7 @@ function renderEvents() {
 let lastCamera = null;
 
 export function initCamera() {
-  bus.on('status', renderCamera);
+  bus.on('status', throttle(renderCamera, 500));
   bus.on('run', renderCamera);
   renderCamera();
 }
@@ -62,17 +62,41 @@ function renderCamera() {
 
 // --------------------------------------------------------------------------- 3D viewer
 export function initViewer() {
-  $('#viewer-retry').addEventListener('click', loadViewer);
+  $('#viewer-retry').addEventListener('click', (e) => { e.preventDefault(); loadViewer(); });
+  bus.on('run', followRun);
   loadViewer();
 }
 
-/** The viewer URL with a wildcard host (0.0.0.0, ::) replaced by the page's host. */
-export function viewerUrl(url, loc = window.location) {
+const LOOPBACK = ['0.0.0.0', '[::]', '::', '127.0.0.1', 'localhost', '[::1]'];
+
+/**
+ * The viewer URL as this browser can reach it: the server names 127.0.0.1 when viser listens
+ * on all interfaces, so a console opened from another host uses its own host name (same port).
+ */
+export function viewerUrl(url, loc = window.location, port = null) {
   try {
     const u = new URL(url, loc.href);
-    if (['0.0.0.0', '[::]', '::'].includes(u.hostname)) u.hostname = loc.hostname;
+    if (LOOPBACK.includes(u.hostname) && !LOOPBACK.includes(loc.hostname)) u.hostname = loc.hostname;
+    if (['0.0.0.0', '[::]', '::'].includes(u.hostname)) u.hostname = loc.hostname || '127.0.0.1';
+    if (port && !u.port) u.port = String(port);
     return u.href;
   } catch { return url; }
+}
+
+let viewerInfo = null;
+
+/** Point the viewer at the console's run (PUT /viewer/{run_id}); quiet when there is none. */
+async function followRun() {
+  if (!viewerInfo || !state.runId || viewerInfo.run_id === state.runId) return;
+  try {
+    viewerInfo = await put(`/viewer/${encodeURIComponent(state.runId)}`);
+    renderViewerCaption();
+  } catch { /* no token or an older server: the viewer keeps its run */ }
+}
+
+function renderViewerCaption() {
+  const cap = document.querySelector('#viewer .viewer-caption');
+  if (cap) cap.textContent = viewerInfo?.run_id ? `showing run ${viewerInfo.run_id}` : 'no run selected in the viewer';
 }
 
 async function loadViewer() {
@@ -81,11 +105,16 @@ async function loadViewer() {
   try {
     const info = await get('/viewer');
     if (!info || !info.url) throw Object.assign(new Error('no url'), { status: 404 });
-    const src = viewerUrl(info.url);
+    viewerInfo = info;
+    const src = viewerUrl(info.url, window.location, info.port);
     setChildren(box, el('iframe', { src, title: '3D view', class: 'viewer-frame', dataset: { testid: 'viewer-frame' },
                                     allow: 'fullscreen', referrerpolicy: 'no-referrer' }),
-      el('a', { href: src, target: '_blank', rel: 'noopener', class: 'small' }, 'open in a new tab ↗'));
+      el('div', { class: 'viewer-foot small' }, el('span', { class: 'viewer-caption muted' }),
+        el('a', { href: src, target: '_blank', rel: 'noopener' }, 'open in a new tab ↗')));
+    renderViewerCaption();
+    followRun();
   } catch (err) {
+    viewerInfo = null;
     setChildren(box, el('div', { class: 'placeholder', dataset: { testid: 'viewer-unavailable' } },
       err.status === 404 ? '3D view unavailable' : `3D view unavailable (${err.message})`));
   }

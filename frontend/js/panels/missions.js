@@ -102,6 +102,7 @@ function markDirty() {
 
 function showProblems(problems, title = '') {
   const box = $('#editor-errors');
+  if (problems.length) $('#editor-details').open = true;
   box.hidden = !problems.length;
   setChildren(box, title ? el('li', { class: 'err-title' }, title) : null,
     problems.map(p => el('li', { dataset: { testid: 'mission-error' } }, p)));
@@ -109,6 +110,7 @@ function showProblems(problems, title = '') {
 
 function startNew() {
   mode = 'new';
+  $('#editor-details').open = true;
   const template = state.missionDetail?.yaml || '# A new mission: one line that says what it is for.\nterrain:\n  size: [20.0, 20.0]\nflight:\n  waypoints: [[2.0, 10.0, 5.5], [18.0, 10.0, 5.5]]\n';
   $('#editor-text').value = template;
   $('#editor-name').textContent = '(new)';

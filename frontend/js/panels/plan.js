@@ -16,6 +16,8 @@ export function initPlan(view) {
   bus.on('mission', (detail) => loadPlan(detail));
   bus.on('mode', renderInfo);
   bus.on('plan', renderInfo);
+  bus.on('circles', renderInfo);
+  bus.on('run', renderInfo);
   renderInfo();
 }
 
@@ -82,7 +84,13 @@ function renderInfo() {
   const plan = state.plan;
   box.hidden = state.mode !== 'plan';
   notice.hidden = true;
-  if (state.mode !== 'plan') return;
+  if (state.mode !== 'plan') {
+    if (!state.runId) {
+      notice.hidden = false;
+      setChildren(notice, 'No run connected: start a run (or pick one in the run list); the Plan tab shows the selected mission before flight.');
+    }
+    return;
+  }
   if (!plan) {
     setChildren(box, el('div', { class: 'muted' }, 'Select a mission to see its plan.'));
     return;

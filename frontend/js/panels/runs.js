@@ -2,7 +2,7 @@
 
 import { get } from '../api.js';
 import { state, bus, isActive } from '../state.js';
-import { el, setChildren, $, fmt, fmtTime, fmtBytes } from '../util.js';
+import { el, setChildren, $, fmt, fmtTime, fmtBytes, throttle } from '../util.js';
 import { alertError, showAlert } from '../alerts.js';
 import { connectRun, startRun, streamStats } from '../live.js';
 
@@ -14,7 +14,8 @@ export function initRuns() {
   bus.on('mission', updateStartButton);
   bus.on('runs', renderRuns);
   bus.on('run', renderRuns);
-  bus.on('status', renderStatus);
+  bus.on('status', throttle(renderStatus, 250));
+  bus.on('status', throttle(renderRuns, 1000));
   bus.on('stream', renderStatus);
   bus.on('logs', renderLogs);
   bus.on('runs-changed', () => refreshRuns());

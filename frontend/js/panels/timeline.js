@@ -2,7 +2,7 @@
 // event marks (events carry t_ns) and the current time.
 
 import { state, bus, isActive } from '../state.js';
-import { el, setChildren, $, fmtTime } from '../util.js';
+import { el, setChildren, $, fmtTime, throttle } from '../util.js';
 import { control } from '../live.js';
 
 const SPEEDS = [0.25, 0.5, 1, 2, 4, 8, 16, 32, 64, 100];
@@ -51,7 +51,8 @@ export function initTimeline() {
       control('seek', { t_s: t / 1e9 });
     }
   });
-  for (const t of ['status', 'events', 'run', 'logs']) bus.on(t, render);
+  const later = throttle(render, 150);
+  for (const t of ['status', 'events', 'run', 'logs']) bus.on(t, later);
   render();
 }
 
@@ -80,7 +81,7 @@ function render() {
   const run = state.run;
   const active = isActive(run);
   $('#tl-play').disabled = !active;
-  $('#tl-play').textContent = run?.state === 'paused' ? '▶' : '⏸';
+  $('#tl-play').textContent = run?.state === 'paused' ? '▶ Resume' : 'Pause';
   $('#tl-play').title = run?.state === 'paused' ? 'resume' : 'pause';
   $('#tl-stop').disabled = !active;
   $('#tl-speed').disabled = !active;
