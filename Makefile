@@ -1,11 +1,13 @@
-# make run   - set up the virtual environment (first use) and fly the demo mission
+# make run   - set up the virtual environment (first use) and start the ground station with
+#              the demo mission (console at http://127.0.0.1:8000/, token printed at start)
+# make demo  - fly the demo mission on the command line and write its products to out/
 # make test  - set up the virtual environment (first use) and run the test suite
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench eval clean
+.PHONY: run demo test bench eval clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -14,6 +16,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
+	$(BIN)/python -m server --demo rockfield
+
+demo: $(STAMP)
 	$(BIN)/python -m navcore run missions/rockfield.yaml --out out/rockfield
 	@echo "products in out/rockfield (landing.png, sites.json, summary.json, ...)"
 
@@ -22,6 +27,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m navcore bench
+	$(BIN)/python -m server.bench
 
 eval: $(STAMP)
 	$(BIN)/python -m navcore eval rocks --flights 140 --out out/eval_rocks

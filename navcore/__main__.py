@@ -26,8 +26,8 @@ def _source(args: argparse.Namespace):
 
     if args.log:
         mission = Mission.model_validate_json(logio.read_mission(args.log))
-        frames = logio.iter_frames(args.log)
-        return mission, frames, logio.frame_count(args.log), None
+        frames = logio.iter_frames(args.log, allow_truncated=True)
+        return mission, frames, logio.frame_count(args.log, allow_truncated=True), None
     if not args.mission:
         raise InvalidInput("mission", None, "give a mission file or --log FILE.mcap")
     mission = load_mission(args.mission)

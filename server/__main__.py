@@ -17,9 +17,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--port", type=int, help="port (LANDING_PORT, default 8000)")
     p.add_argument("--demo", help="mission to start as a sim run (LANDING_DEMO_MISSION)")
     p.add_argument("--speed", type=float, help="speed of the demo run (LANDING_DEMO_SPEED)")
+    p.add_argument("--viewer-port", type=int, help="3D view port, 0 = off (LANDING_VIEWER_PORT)")
     args = p.parse_args(argv)
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port),
-                                   ("demo_mission", args.demo), ("demo_speed", args.speed))
+                                   ("demo_mission", args.demo), ("demo_speed", args.speed),
+                                   ("viewer_port", args.viewer_port))
                  if v is not None}
     settings, generated = Settings(**overrides).ensure_token()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

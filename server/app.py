@@ -16,10 +16,12 @@ from navcore import __version__
 from navcore.errors import InvalidInput, MissionError, NavcoreError
 from server import API_VERSION
 from server.routes import health, logs, maps, missions, runs
+from server.routes import viewer as viewer_routes
 from server.runs import Conflict, NotFound, RunManager
 from server.settings import Settings
 from server.store import LogStore, MissionStore
 from server import ws
+from server.viewer import Viewer
 
 log = logging.getLogger("server")
 FRONTEND = Path(__file__).resolve().parent.parent / "frontend"
@@ -66,6 +68,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        if settings.viewer_port:
+            try:
+                viewer = Viewer(settings.host, settings.viewer_port, runs=app.state.runs)
+                viewer.start()
+                app.state.viewer = viewer
+            except OSError as err:
+                log.error("3D viewer not started: %s", err)
         if settings.demo_mission:
             try:
                 mission = app.state.missions.load(settings.demo_mission)
@@ -74,19 +83,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 log.error("demo mission %s not started: %s", settings.demo_mission, err)
         yield
         app.state.runs.shutdown()
+        if app.state.viewer is not None:
+            app.state.viewer.stop()
 
     app = FastAPI(title="Landing station", version=__version__, lifespan=lifespan,
                   description="Safe landing site detection ground station; see docs/API.md.")
     app.state.settings = settings
     app.state.runs = RunManager(settings)
     app.state.missions = MissionStore(settings.missions_dir)
+    app.state.viewer = None
     app.state.logs = LogStore(settings.logs_dir, int(settings.max_upload_mb * 1024 * 1024))
     _install_errors(app)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
     prefix = f"/api/{API_VERSION}"
-    for module in (health, missions, runs, maps, logs, ws):
+    for module in (health, missions, runs, maps, logs, ws, viewer_routes):
         app.include_router(module.router, prefix=prefix)
     if FRONTEND.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="console")

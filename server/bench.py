@@ -70,7 +70,7 @@ class ServerProcess:
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "LANDING_API_TOKEN": TOKEN, "LANDING_MISSIONS_DIR": str(missions),
                "LANDING_LOGS_DIR": str(Path(self.tmp.name) / "logs"), "LANDING_DEMO_MISSION": "",
-               "LANDING_MAP_RATE_HZ": str(map_rate_hz), "LANDING_VIEWER": "false"}
+               "LANDING_MAP_RATE_HZ": str(map_rate_hz), "LANDING_VIEWER_PORT": "0"}
         self.proc = subprocess.Popen([sys.executable, "-m", "server", "--port", str(self.port)],
                                      cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.DEVNULL)

@@ -112,7 +112,10 @@ class Run:
             self.frames_total = len(poses)
             self.duration_ns = poses[-1].t_ns - poses[0].t_ns
         elif self.source == "log":
-            self.frames_total = logio.frame_count(self.log_in)
+            info = logio.validate_log(self.log_in, allow_truncated=True)
+            self.frames_total = info["channels"].get(logio.TOPIC_DEPTH, 0)
+            if info["start_ns"] is not None and info["end_ns"] is not None:
+                self.duration_ns = info["end_ns"] - info["start_ns"]
         self._thread.start()
 
     def control(self, action: str, value: float | None = None) -> None:
@@ -137,7 +140,7 @@ class Run:
             self._world = flight.world
             yield from flight.depth_frames()
         elif self.source == "log":
-            yield from logio.iter_frames(self.log_in, start_ns=None)
+            yield from logio.iter_frames(self.log_in, allow_truncated=True)
         else:
             while True:
                 frame = self.ingest.get()
@@ -187,6 +190,7 @@ class Run:
                     anchor_wall, anchor_t = time.monotonic(), t_rel
                     if seek_to is not None:
                         self.event("seeked", f"replay at {t_rel / 1e9:.1f} s", {"t_s": t_rel / 1e9})
+                        self._publish_window()
                 action = self._wait_until(anchor_wall + (t_rel - anchor_t) / 1e9 / self.speed)
                 if action == "stop":
                     return None
@@ -247,6 +251,9 @@ class Run:
             x, y, z = (float(v) for v in frame.pose.position)
             self.trajectory.append((x, y, z))
             box = self._frame_box(image.points_world)
+            ground = image.points_world[::16, ::16, 2]
+            if np.isfinite(ground).any():
+                self.health["agl_m"] = round(float(frame.pose.position[2] - np.nanmedian(ground)), 2)
         timings = self.pipeline.timer.samples
         self.health["map_ms"] = round(timings["map"][-1], 2) if timings.get("map") else 0.0
         if detected and timings.get("detect"):
@@ -292,6 +299,16 @@ class Run:
             self.hub.mark("sites", now)
             for cid in list(self.circles):
                 self.hub.mark(f"circle:{cid}", now)
+
+    def _publish_window(self) -> None:
+        """Mark the whole map window changed (after a seek rebuilt the map)."""
+        with self.lock:
+            m = self.pipeline.map
+            r0, c0, n = int(m.start[1]), int(m.start[0]), m.cfg.size
+        now = time.time_ns()
+        self.hub.mark_map((r0, r0 + n, c0, c0 + n), now)
+        self.hub.mark("landing", now)
+        self.hub.mark("sites", now)
 
     def _set_state(self, state: str) -> None:
         self.state = state
@@ -370,7 +387,8 @@ class Run:
                 "state": self.state, "speed": self.speed, "t_ns": self.t_ns,
                 "duration_ns": self.duration_ns, "frame": self.frame_index,
                 "frames_total": self.frames_total, "pose": pose, "health": dict(self.health),
-                "counts": counts, "log": self.log_path.name, "error": self.error}
+                "counts": counts, "log": self.log_path.name,
+                "source_log": self.log_in.name if self.log_in else None, "error": self.error}
 
 
 class RunManager:

@@ -86,6 +86,7 @@ class RunPublic(BaseModel):
     health: dict[str, Any]
     counts: dict[str, int]
     log: str | None
+    source_log: str | None = None
     error: str | None
 
 

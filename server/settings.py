@@ -16,6 +16,7 @@ class Settings(BaseSettings):
       and printed at start-up when unset.
     missions_dir / logs_dir: where missions (YAML) and run logs (.mcap) live.
     demo_mission: a mission started as a sim run at start-up ("" for none).
+    viewer_port: port of the viser 3D view (bound to `host`, no authentication); 0 = off.
     """
 
     model_config = SettingsConfigDict(env_prefix="LANDING_", extra="ignore")
@@ -33,6 +34,7 @@ class Settings(BaseSettings):
     query_max_age_s: float = Field(0.5, ge=0)
     client_queue_events: int = Field(1000, ge=10)
     max_runs: int = Field(8, ge=1)
+    viewer_port: int = Field(8081, ge=0, le=65535)  # the viser 3D view; 0 = disabled
 
     def ensure_token(self) -> tuple["Settings", bool]:
         """A copy with a token (generated when unset) and whether it was generated."""

@@ -139,8 +139,10 @@ class LogStore:
         out = {"name": p.name, "size_bytes": p.stat().st_size, "messages": None,
                "channels": None, "start_ns": None, "end_ns": None, "error": None}
         try:
-            summary = logio.validate_log(p)
+            summary = logio.validate_log(p, allow_truncated=True)
             out.update({k: summary.get(k) for k in ("messages", "channels", "start_ns", "end_ns")})
+            if summary.get("truncated"):
+                out["error"] = "truncated (the run did not close it): readable up to its last chunk"
         except Exception as err:  # noqa: BLE001 - a log being written or damaged
             out["error"] = str(err)
         return out

@@ -88,7 +88,7 @@ def footprint(run: Run) -> list[tuple[float, float]]:
     c = run.mission.camera
     intr = Intrinsics.from_config(c)
     rays = pixel_rays(intr)[[0, 0, -1, -1], [0, -1, -1, 0]]
-    height = run.health.get("agl_m") or 5.0
+    height = run.health.get("agl_m") or 5.0  # height above the last frame's ground [m]
     corners = pose.position + height * rays @ pose.T_world_camera[:3, :3].T
     return [(float(x), float(y)) for x, y, _ in corners]
 
@@ -160,12 +160,16 @@ async def _drain(ws: WebSocket) -> None:
 
 
 async def _authorised_run(ws: WebSocket, run_id: str, token: str) -> Run | None:
+    """The run, or None after closing with 4401 (token) / 4404 (unknown run); the socket is
+    accepted first so that browsers see the close code and reason."""
     if not token_ok(ws.app.state.settings, token):
+        await ws.accept()
         await ws.close(code=4401, reason="missing or wrong token (?token=...)")
         return None
     try:
         return ws.app.state.runs.get(run_id)
     except NotFound as err:
+        await ws.accept()
         await ws.close(code=4404, reason=str(err))
         return None
 
@@ -206,6 +210,7 @@ async def ingest(ws: WebSocket, run_id: str, token: str = "") -> None:
     if run is None:
         return
     if run.source != "live":
+        await ws.accept()
         await ws.close(code=4409, reason=f"run {run.id} is a {run.source} run, not live")
         return
     await ws.accept()

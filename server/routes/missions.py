@@ -44,8 +44,9 @@ def delete_mission(name: str, missions: MissionsDep) -> None:
 
 @router.get("/{name}/plan")
 def mission_plan(name: str, missions: MissionsDep) -> dict:
-    """The planned path: waypoints [x, y, h above terrain] and the camera footprint
-    (across-track width, along-track length [m]) at each waypoint."""
+    """The planned path: waypoints [x, y, h above terrain] and the camera's ground footprint
+    [image width, image height] in metres at each waypoint; the image x axis points along
+    the direction of flight, so the first is along-track, the second across-track."""
     return flight_plan(missions.load(name))
 
 

@@ -24,6 +24,7 @@ def create_run(body: RunCreate, runs: RunsDep, missions: MissionsDep, logs: Logs
             raise Conflict("source 'log' needs 'log': the name of a log in logs/")
         log_path = logs.path(body.log)
         mission = Mission.model_validate_json(logio.read_mission(log_path))
+        logio.validate_log(log_path, allow_truncated=True)
         name = body.mission or mission.name
     else:
         if not body.mission:

@@ -306,10 +306,11 @@ def _ws_frames(buf: bytes) -> list[tuple[int, bytes]]:
     out = []
     while len(buf) >= 2:
         op, n, i = buf[0] & 15, buf[1] & 127, 2
-        if n == 126:
-            n, i = struct.unpack(">H", buf[2:4])[0], 4
-        elif n == 127:
-            n, i = struct.unpack(">Q", buf[2:10])[0], 10
+        if n >= 126:
+            i = 4 if n == 126 else 10
+            if len(buf) < i:
+                break
+            n = struct.unpack(">H" if n == 126 else ">Q", buf[2:i])[0]
         if len(buf) < i + n:
             break
         out.append((op, buf[i:i + n]))
