@@ -6,7 +6,8 @@
    from the local plane within the safe landing area, and the largest height step within any
    rock area (radius `rock_radius`) inside it; both against `roughness_max`.
 3. Confidence after each layer: the fraction of confidently observed cells (count > 0 and
-   std <= max_cell_std) in the safe landing area must reach `min_confidence`.
+   std <= max_cell_std) in the safe landing area must reach `min_confidence`, and every
+   cell of the keep-out zone (radius `keep_out_radius`) must be confidently observed.
 An area that fails at a layer is not examined at finer ones (the early exit); cells are
 processed in tiles and a tile without candidates is skipped.
 
@@ -175,7 +176,10 @@ def _evaluate(conf_w: np.ndarray, d: np.ndarray, res: float, slope: np.ndarray |
     step = np.where(hi > -big, hi - lo, 0).astype(np.float32)
     roughness = np.maximum(deviation, disk_max(step, max((cfg.safety_radius - cfg.rock_radius) / res, 0.0)))
     fail = np.where(roughness > cfg.roughness_max, FAIL_ROUGHNESS, 0).astype(np.uint8)
-    fail |= np.where(~(confidence >= cfg.min_confidence), FAIL_CONFIDENCE, 0).astype(np.uint8)
+    # the keep-out zone itself must be fully observed: a rock could hide in any gap there
+    gap = disk_max(np.float32(1) - conf_w, cfg.keep_out_radius / res) > 0
+    low = ~(confidence >= cfg.min_confidence) | gap
+    fail |= np.where(low, FAIL_CONFIDENCE, 0).astype(np.uint8)
     if slope is not None:
         fail |= np.where(slope > cfg.slope_max_deg, FAIL_SLOPE, 0).astype(np.uint8)
     return _LayerResult(slope, roughness, confidence, fail)
@@ -237,6 +241,8 @@ class Detector:
             fail[new] = fail_fine[new]
             decided |= new
             timings[f"layer{k}"] = (time.perf_counter() - tk) * 1e3
+        for arr in out.values():
+            arr[~base_seen] = np.nan
         label = np.full((n, n), SAFE, np.uint8)
         label[(fail & (FAIL_SLOPE | FAIL_ROUGHNESS)) > 0] = HAZARD
         label[fail == FAIL_CONFIDENCE] = NOT_EVALUATED

@@ -57,6 +57,7 @@ TERRAIN_SIZE_M = 24.0
 PLANE_SLOPE_DEG = 5.0
 FLIGHT_LENGTH_M = (16.0, 20.0)
 ROCK_SIZES_CELLS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+ROCKS_CELL_M = 0.06
 ROCKS_DETECTOR = DetectorConfig(safety_radius=0.7, keep_out_radius=0.5, slope_max_deg=10.0,
                                 rock_radius=0.25, roughness_max=0.025, min_confidence=1.0)
 CELL_SIZES_M = (0.03, 0.05, 0.075, 0.10, 0.125, 0.15, 0.20, 0.25, 0.30)
@@ -260,8 +261,8 @@ def study_mission(p: StudyParams, draws: dict, rocks: RockFieldConfig, height_m:
                   cell_m: float, detector: DetectorConfig, name: str) -> Mission:
     """A line flight through the centre of a square rock field on a tilted plane."""
     size = p.terrain_size
-    terrain = TerrainConfig(size=(size, size), resolution=p.dem_resolution,
-                            plane=PlaneConfig(slope_deg=p.slope_deg, aspect_deg=draws["aspect_deg"]),
+    plane = PlaneConfig(slope_deg=p.slope_deg, aspect_deg=draws["aspect_deg"])
+    terrain = TerrainConfig(size=(size, size), resolution=p.dem_resolution, plane=plane,
                             rocks=rocks, seed=draws["terrain_seed"])
     line = LinePattern(kind="line", center=(size / 2, size / 2), length=draws["length_m"],
                        height=height_m)
@@ -274,7 +275,7 @@ def study_mission(p: StudyParams, draws: dict, rocks: RockFieldConfig, height_m:
 
 
 def rocks_tasks(n_flights: int, p: StudyParams, sizes_cells: Iterable[float],
-                detector: DetectorConfig, cell_m: float = 0.06) -> list[FlightTask]:
+                detector: DetectorConfig, cell_m: float = ROCKS_CELL_M) -> list[FlightTask]:
     """Figure 10: flight i has rocks of sizes_cells[i % len] finest cells, height U[5, 6] m."""
     sizes = list(sizes_cells)
     tasks = []
@@ -552,7 +553,7 @@ def main(args: argparse.Namespace) -> int:
         results["height_edges_m"] = list(ROCK_HEIGHT_EDGES_M)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     if rocks:
-        plot_rocks(table, 0.06, out / "rates_vs_rock_size.png")
+        plot_rocks(table, ROCKS_CELL_M, out / "rates_vs_rock_size.png")
     else:
         plot_cellsize(table, ROCK_HEIGHT_EDGES_M, out / "rates_vs_cell_size.png")
     print(format_table(table, key, header))

@@ -93,7 +93,11 @@ def validate_circle(x: float, y: float, radius: float) -> None:
 def _circle(lmap: LandingMap, x: float, y: float, radius: float):
     """Window slice of the circle's bounding box and the in-circle mask within it."""
     n = lmap.label.shape[0]
-    res = lmap.resolution
+    span = n * lmap.resolution
+    if not (lmap.origin[0] - radius - span <= x <= lmap.origin[0] + radius + 2 * span
+            and lmap.origin[1] - radius - span <= y <= lmap.origin[1] + radius + 2 * span):
+        empty = slice(0, 0)
+        return (empty, empty), np.zeros((0, 0), bool)   # far outside the window
     r0, c0 = lmap.cell_of(x - radius, y - radius)
     r1, c1 = lmap.cell_of(x + radius, y + radius)
     rs, cs = slice(max(r0, 0), max(min(r1 + 1, n), 0)), slice(max(c0, 0), max(min(c1 + 1, n), 0))

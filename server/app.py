@@ -18,6 +18,7 @@ from server import API_VERSION
 from server.routes import health, logs, maps, missions, runs
 from server.routes import viewer as viewer_routes
 from server.runs import Conflict, NotFound, RunManager
+from server.schemas import ErrorPublic
 from server.settings import Settings
 from server.store import LogStore, MissionStore
 from server import ws
@@ -54,7 +55,7 @@ def _install_errors(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def bad_request(_: Request, err: RequestValidationError):
-        problems = [f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+        problems = [f"{'.'.join(str(p) for p in e['loc'])}: {e['msg'].removeprefix('Value error, ')}"
                     + (f" (got {e['input']!r})" if "input" in e and e["type"] != "missing" else "")
                     for e in err.errors()]
         return _error(422, problems)
@@ -98,8 +99,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
     prefix = f"/api/{API_VERSION}"
+    errors = {code: {"model": ErrorPublic, "description": text} for code, text in (
+        (401, "missing or wrong token"), (404, "unknown id or name"),
+        (409, "not allowed in the current state"), (422, "invalid input"))}
     for module in (health, missions, runs, maps, logs, ws, viewer_routes):
-        app.include_router(module.router, prefix=prefix)
+        app.include_router(module.router, prefix=prefix, responses=errors)
     if FRONTEND.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND, html=True), name="console")
     return app

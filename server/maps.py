@@ -28,7 +28,9 @@ def layer_array(run: Run, layer: str) -> tuple[np.ndarray, dict]:
         if layer == "count":
             return view.count.copy(), meta
         lmap = run.landing()
-        meta["t_ns"] = lmap.t_ns
+        # the detection's own grid: the window may have moved since it ran
+        meta.update({"t_ns": lmap.t_ns, "origin": list(lmap.origin),
+                     "resolution": lmap.resolution, "shape": list(lmap.label.shape)})
         return {"landing": lmap.label, "slope": lmap.slope_deg,
                 "roughness": lmap.roughness_m}[layer].copy(), meta
 

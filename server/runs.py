@@ -98,14 +98,12 @@ class Run:
         self._detect_wall = 0.0
         self._flight: SimulatedFlight | None = None
         self._world = None
+        self._stopped = False
         self._thread = threading.Thread(target=self._work, name=f"run-{run_id}", daemon=True)
 
     # ----------------------------------------------------------------- lifecycle
     def start(self) -> None:
-        self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
-        info = {"id": self.id, "mission": self.mission_name, "source": self.source,
-                "log": self.log_in.name if self.log_in else None}
-        self._recorder = logio.LogWriter(self.log_path, self.mission.model_dump_json(), info)
+        """Prepare the source (may raise: nothing is left behind), open the log, start."""
         if self.source == "sim":
             self._flight = SimulatedFlight(self.mission)
             poses = self._flight.poses
@@ -116,6 +114,10 @@ class Run:
             self.frames_total = info["channels"].get(logio.TOPIC_DEPTH, 0)
             if info["start_ns"] is not None and info["end_ns"] is not None:
                 self.duration_ns = info["end_ns"] - info["start_ns"]
+        self.settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        info = {"id": self.id, "mission": self.mission_name, "source": self.source,
+                "log": self.log_in.name if self.log_in else None}
+        self._recorder = logio.LogWriter(self.log_path, self.mission.model_dump_json(), info)
         self._thread.start()
 
     def control(self, action: str, value: float | None = None) -> None:
@@ -129,7 +131,8 @@ class Run:
         self._controls.put((action, value))
 
     def join(self, timeout: float | None = None) -> None:
-        self._thread.join(timeout)
+        if self._thread.ident is not None:
+            self._thread.join(timeout)
 
     # ----------------------------------------------------------------- worker
     def _frames(self, start_ns: int | None) -> Iterator[DepthFrame]:
@@ -149,6 +152,7 @@ class Run:
                 yield frame
 
     def _work(self) -> None:
+        ending, message = "finished", ""
         try:
             self._set_state("running")
             self.event("run_started", f"{self.source} run of {self.mission_name} started")
@@ -157,20 +161,46 @@ class Run:
                 seek_to = self._play(seek_to)
                 if seek_to is None:
                     break
-            if self.state == "running":
-                self._set_state("finished")
-                self.event("run_finished", f"run finished after {self.frame_index} frames")
+            if self._stopped:
+                ending, message = "stopped", "stopped by the operator"
+            else:
+                message = f"run finished after {self.frame_index} frames"
         except Exception as err:  # noqa: BLE001 - a failed run must report, not vanish
             log.exception("run %s failed", self.id)
             self.error = f"{type(err).__name__}: {err}"
-            self._set_state("failed")
-            self.event("run_failed", self.error)
+            ending, message = "failed", self.error
         finally:
+            self._finish(ending, message)
+
+    def _finish(self, ending: str, message: str) -> None:
+        """Final detection, then the log is completed and closed, and only then the
+        terminal state is announced (a client that sees it can download a whole log)."""
+        kind = {"finished": "run_finished", "stopped": "run_stopped", "failed": "run_failed"}[ending]
+        t_abs = (self.t0_ns or 0) + self.t_ns
+        try:
             with self.lock:
-                if self.pipeline.landing is None and self.frame_index:
+                if self.frame_index:
                     self.pipeline.detect()
+                    self._evaluate_circles()
+                lmap = self.pipeline.landing
+            if self._recorder is not None:
+                if lmap is not None:
+                    self._recorder.write_landing(t_abs, lmap)
+                self._recorder.write_event(t_abs, kind, message)
+        except Exception:  # noqa: BLE001 - the log must still be closed
+            log.exception("run %s: final detection or log write failed", self.id)
+        finally:
             if self._recorder is not None:
                 self._recorder.close()
+            ev = {"type": "event", "v": 1, "t_ns": self.t_ns, "kind": kind, "message": message,
+                  "data": {}}
+            with self.lock:
+                self.events.append(ev)
+            self.state = ending
+            now = time.time_ns()
+            for mark in ("status", "landing", "sites", *(f"circle:{c}" for c in self.circles)):
+                self.hub.mark(mark, now)
+            self.hub.event(ev)
 
     def _play(self, seek_to: int | None) -> int | None:
         """Process frames from the start (fast-forwarding to `seek_to` [ns since the first
@@ -217,8 +247,7 @@ class Run:
                     return result
                 continue
             if action == "stop":
-                self._set_state("stopped")
-                self.event("run_stopped", "stopped by the operator")
+                self._stopped = True
                 return "stop"
             if action == "pause":
                 self._set_state("paused")
@@ -407,8 +436,8 @@ class RunManager:
                 raise Conflict(f"{active} runs are active (max_runs = {self.settings.max_runs})")
             run_id = uuid.uuid4().hex[:10]
             run = Run(run_id, mission_name, mission, source, self.settings, log_in, speed)
+            run.start()  # raises before anything is kept when the source cannot be prepared
             self.runs[run_id] = run
-        run.start()
         return run
 
     def get(self, run_id: str) -> Run:

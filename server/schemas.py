@@ -9,13 +9,23 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 WS_VERSION = 1
 
 
 class _Body(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------- errors
+class ErrorPublic(BaseModel):
+    """Every 4xx body: `detail` is a message, or a list of `field.path: reason (got value)`
+    lines; `field` names the offending input and `source` the mission when known."""
+
+    detail: str | list[str]
+    field: str | None = None
+    source: str | None = None
 
 
 # --------------------------------------------------------------------------- health
@@ -54,12 +64,21 @@ class MissionPublic(MissionSummary):
 
 # --------------------------------------------------------------------------- runs
 class RunCreate(_Body):
-    """Start a run of `mission`: simulated, replayed from `log`, or fed live over ingest."""
+    """Start a run of `mission`: simulated, replayed from `log` (mission optional: the log
+    carries it), or fed live over ingest."""
 
     mission: str | None = None
     source: Literal["sim", "log", "live"] = "sim"
     log: str | None = None
     speed: float = Field(1.0, gt=0, le=100)
+
+    @model_validator(mode="after")
+    def _needs(self) -> "RunCreate":
+        if self.source == "log" and not self.log:
+            raise ValueError("source 'log' needs 'log': the name of a log in logs/")
+        if self.source != "log" and not self.mission:
+            raise ValueError(f"source '{self.source}' needs 'mission': a mission name")
+        return self
 
 
 class Pose(BaseModel):
@@ -94,16 +113,24 @@ class ControlRequest(_Body):
     """pause | resume | stop | seek (to `t_s` seconds, log replays) | speed (to `speed`)."""
 
     action: Literal["pause", "resume", "stop", "seek", "speed"]
-    t_s: float | None = Field(None, ge=0)
+    t_s: float | None = Field(None, ge=0, le=1e7)
     speed: float | None = Field(None, gt=0, le=100)
+
+    @model_validator(mode="after")
+    def _needs(self) -> "ControlRequest":
+        if self.action == "seek" and self.t_s is None:
+            raise ValueError("action 'seek' needs 't_s' [s]")
+        if self.action == "speed" and self.speed is None:
+            raise ValueError("action 'speed' needs 'speed'")
+        return self
 
 
 # --------------------------------------------------------------------------- landing
 class LandingQuery(_Body):
     """A circle [m] in world coordinates; `emergency` returns the best site even if it fails."""
 
-    x: float
-    y: float
+    x: float = Field(ge=-1e7, le=1e7)
+    y: float = Field(ge=-1e7, le=1e7)
     radius: float = Field(gt=0, le=1000)
     emergency: bool = False
 

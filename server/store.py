@@ -165,7 +165,10 @@ class LogStore:
                         raise InvalidInput("file", f"{size}+ bytes",
                                            f"larger than the upload limit of {self.max_bytes} bytes")
                     f.write(chunk)
-            logio.validate_log(Path(tmp))
+            try:
+                logio.validate_log(Path(tmp))
+            except logio.LogError as err:
+                raise InvalidInput("file", name, f"not a valid mcap log: {err.reason}") from None
             os.replace(tmp, dest)
         finally:
             if os.path.exists(tmp):

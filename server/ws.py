@@ -64,7 +64,11 @@ def landing_message(run: Run, t_pub_ns: int) -> bytes | None:
         lmap = run.pipeline.landing
         if lmap is None:
             return None
-        win = window(run)
+        n = lmap.label.shape[0]
+        # the detection's own window: the map may have moved since it ran
+        win = {"start_col": int(round(lmap.origin[0] / lmap.resolution - 0.5)),
+               "start_row": int(round(lmap.origin[1] / lmap.resolution - 0.5)), "size": n,
+               "resolution": lmap.resolution, "origin": list(lmap.origin)}
         label = np.ascontiguousarray(lmap.label)
     header = {"type": "landing", "v": 1, "window": win, "rows": label.shape[0],
               "cols": label.shape[1], "dtype": "uint8", "t_ns": lmap.t_ns, "t_pub_ns": t_pub_ns}

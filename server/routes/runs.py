@@ -7,7 +7,7 @@ from fastapi import APIRouter, status
 from navcore import logio
 from navcore.config import Mission
 from server.deps import Auth, LogsDep, MissionsDep, RunDep, RunsDep
-from server.runs import Conflict, NotFound
+from server.runs import NotFound
 from server.schemas import (CirclePublic, CirclePut, ControlRequest, LandingQuery,
                             QueryResultPublic, RunCreate, RunPublic)
 from server.store import check_name
@@ -20,15 +20,11 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 def create_run(body: RunCreate, runs: RunsDep, missions: MissionsDep, logs: LogsDep) -> dict:
     log_path = None
     if body.source == "log":
-        if not body.log:
-            raise Conflict("source 'log' needs 'log': the name of a log in logs/")
         log_path = logs.path(body.log)
         mission = Mission.model_validate_json(logio.read_mission(log_path))
         logio.validate_log(log_path, allow_truncated=True)
         name = body.mission or mission.name
     else:
-        if not body.mission:
-            raise Conflict(f"source '{body.source}' needs 'mission': a mission name")
         name = check_name(body.mission, field="mission")
         mission = missions.load(name)
     run = runs.create(name, mission, body.source, body.speed, log_path)
@@ -47,10 +43,6 @@ def get_run(run: RunDep) -> dict:
 
 @router.post("/{run_id}/control", response_model=RunPublic, dependencies=[Auth])
 def control_run(body: ControlRequest, run: RunDep) -> dict:
-    if body.action == "seek" and body.t_s is None:
-        raise Conflict("action 'seek' needs 't_s' [s]")
-    if body.action == "speed" and body.speed is None:
-        raise Conflict("action 'speed' needs 'speed'")
     value = body.t_s if body.action == "seek" else body.speed
     run.control(body.action, value)
     return run.public()

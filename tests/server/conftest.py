@@ -84,7 +84,7 @@ def make_app(root: Path, **settings):
     """The real app over `root`/missions (fresh copy) and `root`/logs."""
     root.mkdir(parents=True, exist_ok=True)
     values = dict(api_token=TOKEN, missions_dir=make_missions_dir(root), logs_dir=root / "logs",
-                  demo_mission="")
+                  demo_mission="", viewer_port=0)  # no viser 3D view (tests/server/test_viewer.py)
     values.update(settings)
     return create_app(Settings(**values))
 
@@ -172,6 +172,19 @@ def ws_receive(ws, timeout: float = 10.0) -> dict:
         with anyio.fail_after(timeout):
             return await ws._send_rx.receive()
     return ws.portal.call(get)
+
+
+def ws_close(client: TestClient, url: str, timeout: float = 10.0) -> tuple[int, str]:
+    """(code, reason) with which the server closes a WebSocket to `url` before sending
+    anything: a close after accepting, or a refused handshake."""
+    from starlette.websockets import WebSocketDisconnect
+    try:
+        with client.websocket_connect(url) as ws:
+            message = ws_receive(ws, timeout)
+    except WebSocketDisconnect as err:
+        return err.code, err.reason
+    assert message["type"] == "websocket.close", f"expected a close, got {message}"
+    return message.get("code", 1000), message.get("reason") or ""
 
 
 def decode(message: dict):

@@ -5,7 +5,6 @@ and the bearer token on every mutating route."""
 from __future__ import annotations
 
 import math
-import os
 import struct
 import time
 
@@ -310,6 +309,23 @@ def test_landing_query_far_away_is_insufficient_data(done):
     assert res["sites"] == [] and res["coverage"] == 0.0
 
 
+@pytest.mark.parametrize("x,y", [(1e18, 0.0), (0.0, -1e18), (1e300, 1e300)])
+def test_landing_query_huge_coordinates_is_not_a_server_error(done, x, y):
+    """Finite but huge coordinates (the schema allows any finite float): a circle far outside
+    the map answers insufficient_data (or is refused with 422), never a 500."""
+    before = snapshot_state(done, done.root)
+    for method, url in (("post", f"{API}/runs/{done.run['id']}/landing-query"),
+                        ("put", f"{API}/runs/{done.run['id']}/circles/far")):
+        r = getattr(done, method)(url, json={"x": x, "y": y, "radius": 1.0}, headers=AUTH)
+        assert r.status_code in (200, 422), (url, r.status_code)
+        if r.status_code == 200:
+            result = r.json() if method == "post" else r.json()["result"]
+            assert result["status"] == "insufficient_data"
+    if r.status_code == 200:
+        done.delete(f"{API}/runs/{done.run['id']}/circles/far", headers=AUTH)
+    assert snapshot_state(done, done.root) == before
+
+
 def test_circles_put_get_list_delete(client):
     run = run_to_end(client)
     base = f"{API}/runs/{run['id']}/circles"
@@ -413,12 +429,18 @@ def test_landing_npy_values(done):
 
 
 @pytest.mark.parametrize("layer", ["slope", "roughness"])
-def test_float_layers_nan_exactly_where_unobserved(done, layer):
-    """Float layers are NaN where unobserved (GET /map docstring and navcore.detect.LandingMap:
-    'NaN where not evaluated')."""
+def test_float_layers_nan_where_unobserved(done, layer):
+    """Float layers are NaN where unobserved (GET /map docstring; navcore.detect.LandingMap:
+    'NaN where not evaluated'): no slope or roughness value for a cell the landing layer
+    calls unobserved, a value for every cell it labels safe or hazard."""
     data, _ = map_npy(done, done.run["id"], layer)
     label, _ = map_npy(done, done.run["id"], "landing")
-    np.testing.assert_array_equal(np.isnan(data), label == UNOBSERVED)
+    assert np.isfinite(data[(label == SAFE) | (label == HAZARD)]).all()
+    unobserved = label == UNOBSERVED
+    leaked = unobserved & ~np.isnan(data)
+    assert not leaked.any(), (
+        f"{int(leaked.sum())} of {int(unobserved.sum())} unobserved cells hold a {layer} "
+        f"value, e.g. {np.unique(data[leaked])[:5].tolist()}")
 
 
 def test_elevation_known_answer_rocks_and_ground(done):
@@ -722,14 +744,14 @@ def test_run_missing_conditional_field_is_422(client, app, body):
     before = snapshot_state(client, root)
     r = client.post(f"{API}/runs", json=body, headers=AUTH)
     assert r.status_code == 422, r.text
-    assert ("log" if body["source"] == "log" else "mission") in r.json()["detail"]
+    assert ("log" if body["source"] == "log" else "mission") in str(r.json()["detail"])
     assert snapshot_state(client, root) == before
 
 
 @pytest.mark.parametrize("body", [{"action": "seek"}, {"action": "speed"}],
                          ids=["seek-without-t_s", "speed-without-speed"])
 def test_control_missing_value_is_422(client, body):
-    run = start_run(client, speed=1.0)
+    run = start_run(client, speed=0.2)
     r = client.post(f"{API}/runs/{run['id']}/control", json=body, headers=AUTH)
     assert r.status_code == 422, r.text
     assert ("t_s" if body["action"] == "seek" else "speed") in str(r.json()["detail"])
@@ -771,7 +793,7 @@ def test_seek_on_live_run_is_409(client):
 
 def test_max_runs_is_409_and_starts_nothing(tmp_path):
     with TestClient(make_app(tmp_path, max_runs=1)) as client:
-        start_run(client, speed=1.0)
+        start_run(client, speed=0.2)
         before = snapshot_state(client, tmp_path)
         r = client.post(f"{API}/runs", json={"mission": "tiny"}, headers=AUTH)
         assert r.status_code == 409 and "max_runs" in r.json()["detail"]
@@ -783,7 +805,7 @@ def test_every_mutating_route_needs_the_token(client, app):
     root = app.state.settings.missions_dir.parent
     done_run = run_to_end(client)
     log_bytes = client.get(f"{API}/logs/{done_run['log']}").content
-    live = start_run(client, speed=1.0)  # an active run: 'stop' would change it
+    live = start_run(client, speed=0.2)  # an active run (30 s): 'stop' would change it
     rid = live["id"]
     assert client.put(f"{API}/runs/{rid}/circles/c1", json={"x": 6, "y": 6, "radius": 1},
                       headers=AUTH).status_code == 200
@@ -800,6 +822,7 @@ def test_every_mutating_route_needs_the_token(client, app):
             f"/runs/{rid}/circles/c2", {"json": {"x": 6, "y": 6, "radius": 1}}),
         ("DELETE", "/api/v1/runs/{run_id}/circles/{circle_id}"): (f"/runs/{rid}/circles/c1", {}),
         ("POST", "/api/v1/logs"): ("/logs?name=auth.mcap", {"content": log_bytes}),
+        ("PUT", "/api/v1/viewer/{run_id}"): (f"/viewer/{rid}", {}),
     }
     paths = client.get("/openapi.json").json()["paths"]
     mutating = {(m.upper(), path) for path, ops in paths.items() for m in ops

@@ -15,7 +15,6 @@ import time
 import jsonschema
 import numpy as np
 import pytest
-from starlette.websockets import WebSocketDisconnect
 
 from navcore.detect import HAZARD, UNOBSERVED
 from navcore.link import encode_depth_frame, pack, unpack
@@ -23,7 +22,7 @@ from navcore.sim.source import SimulatedFlight
 
 from conftest import (API, AUTH, TINY, TINY_FRAMES, cell_index, decode, make_app, map_npy,
                       mission_of, parse_xy, rocks_of, run_to_end, serve, start_run, wait_run,
-                      ws_receive)
+                      ws_close, ws_receive)
 
 ITEMSIZE = {"int16": 2, "uint8": 1}
 
@@ -78,30 +77,24 @@ def elevation_of(header: dict, q: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("query", ["", "?token=", "?token=wrong", "?token=T"])
 def test_stream_without_right_token_closes_4401(client, query):
     run = run_to_end(client)
-    with pytest.raises(WebSocketDisconnect) as err:
-        with client.websocket_connect(f"{API}/runs/{run['id']}/stream{query}") as ws:
-            ws_receive(ws)
-    assert err.value.code == 4401
-    assert "token" in err.value.reason
+    code, reason = ws_close(client, f"{API}/runs/{run['id']}/stream{query}")
+    assert code == 4401 and "token" in reason
+    assert client.get(f"{API}/runs/{run['id']}").json()["counts"]["clients"] == 0
 
 
 def test_stream_of_unknown_run_closes_4404(client):
-    with pytest.raises(WebSocketDisconnect) as err:
-        with client.websocket_connect(f"{API}/runs/nope/stream?token=t") as ws:
-            ws_receive(ws)
-    assert err.value.code == 4404 and "nope" in err.value.reason
+    code, reason = ws_close(client, f"{API}/runs/nope/stream?token=t")
+    assert code == 4404 and "nope" in reason
 
 
 def test_ingest_checks_token_and_source(client):
     run = run_to_end(client)
-    with pytest.raises(WebSocketDisconnect) as err:
-        with client.websocket_connect(f"{API}/runs/{run['id']}/ingest?token=wrong") as ws:
-            ws_receive(ws)
-    assert err.value.code == 4401
-    with pytest.raises(WebSocketDisconnect) as err:
-        with client.websocket_connect(f"{API}/runs/{run['id']}/ingest?token=t") as ws:
-            ws_receive(ws)
-    assert err.value.code == 4409 and "sim" in err.value.reason
+    code, reason = ws_close(client, f"{API}/runs/{run['id']}/ingest?token=wrong")
+    assert code == 4401 and "token" in reason
+    code, reason = ws_close(client, f"{API}/runs/nope/ingest?token=t")
+    assert code == 4404
+    code, reason = ws_close(client, f"{API}/runs/{run['id']}/ingest?token=t")
+    assert code == 4409 and "sim" in reason
 
 
 def test_real_server_closes_wrong_token_with_4401(tmp_path):
