@@ -106,15 +106,37 @@ def full_map(seed: int = 2) -> MultiResolutionMap:
     return mmap
 
 
+def flight_map() -> MultiResolutionMap:
+    """The map the demo mission (missions/rockfield.yaml) leaves after its flight."""
+    from pathlib import Path
+
+    from navcore.config import load_mission
+    from navcore.depth import range_image
+    from navcore.pipeline import Pipeline
+    from navcore.sim.source import SimulatedFlight
+
+    mission = load_mission(Path(__file__).resolve().parent.parent / "missions" / "rockfield.yaml")
+    pipe = Pipeline(mission)
+    for frame in SimulatedFlight(mission).depth_frames():
+        pipe.map.move_to(*frame.pose.position[:2])
+        pipe.map.fuse(range_image(frame, mission.stereo_noise))
+    return pipe.map
+
+
 def bench_detect(repeat: int) -> None:
-    """Detection on the full 512 x 512 map, with and without the early exit."""
-    mmap = full_map()
+    """Detection on 512 x 512 maps with and without the early exit: the demo flight's map
+    (rock field, partly observed) and a fully observed boulder field with a crater."""
+    for name, mmap in (("flight", flight_map()), ("full", full_map())):
+        _detect_pair(name, mmap, repeat)
+
+
+def _detect_pair(name: str, mmap: MultiResolutionMap, repeat: int) -> None:
     for early in (True, False):
         det = Detector(DetectorConfig(roughness_max=0.05, early_exit=early))
         lmap = det.run(mmap)
         med, best = _best_ms(lambda: det.run(mmap), repeat)
         labels = np.bincount(lmap.label.ravel(), minlength=4).tolist()
-        _emit(f"detect_512_{'early_exit' if early else 'all_layers'}", med, "ms",
+        _emit(f"detect_512_{name}_{'early_exit' if early else 'all_layers'}", med, "ms",
               min=round(best, 3), cells_evaluated=lmap.cells_evaluated, labels=labels,
               sites=len(lmap.sites))
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import cv2
 import numpy as np
 
 from navcore.config import StereoNoiseConfig
@@ -25,12 +26,15 @@ def _rays(intr: Intrinsics) -> np.ndarray:
 
 
 def range_image_from_depth(depth_m: np.ndarray, pose: PoseStamped, intr: Intrinsics,
-                           noise: StereoNoiseConfig) -> RangeImage:
-    """Points, height variance and footprint of a depth image (H, W) [m] (NaN: no depth)."""
-    R = pose.T_world_camera[:3, :3].astype(np.float32)
-    dirs = _rays(intr) @ R.T
-    origin = pose.position.astype(np.float32)
-    points = origin + depth_m[..., None] * dirs
+                           noise: StereoNoiseConfig, dirs: np.ndarray | None = None) -> RangeImage:
+    """Points, height variance and footprint of a depth image (H, W) [m] (NaN: no depth);
+    `dirs` (H, W, 3): the world rays (z = 1 in the camera), computed when not given."""
+    if dirs is None:
+        dirs = _rays(intr) @ pose.T_world_camera[:3, :3].astype(np.float32).T
+    # OpenCV's per-element ops beat numpy's broadcasting over the channel axis here
+    depth3 = cv2.merge([depth_m, depth_m, depth_m])
+    x, y, z = (float(v) for v in pose.position)
+    points = cv2.add(cv2.multiply(depth3, dirs), (x, y, z, 0.0))
     sigma = depth_sigma(depth_m, intr.f, noise)
     # a depth error moves the point along its ray; its height changes by dirs_z per metre
     height_var = (sigma * dirs[..., 2]) ** 2

@@ -283,7 +283,7 @@ class Detector:
                 src = getattr(part, name)
                 if src is not None:
                     getattr(result, name)[dst] = src[inner]
-        return result, sum(_area(d) for d, _ in tiles)
+        return result, int(sum(_area(d) for d, _ in tiles))
 
 
 def _candidate_tiles(candidates: np.ndarray, halo: int):

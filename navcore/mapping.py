@@ -147,29 +147,35 @@ class MultiResolutionMap:
         mx, my = (_wrap(c + np.int32(int(o) % size), size) for c, o in zip((cx, cy), self.start))
         lod = self._lod(footprint, keep)
         sums = self._cell_sums(mx, my, keep, w, wz, lod)
-        coarser = old_coarser = None
+        before = [layer.mean.copy() for layer in self.layers[:-1]]
         for k, (layer, (sw, swz, cnt)) in enumerate(zip(self.layers, sums)):
             touched = np.flatnonzero(cnt)
             if touched.size == 0:
                 break
-            old_mean = layer.mean.copy() if k + 1 < self.n_layers else None
-            if coarser is None:
-                base = 0.0
-            else:
-                base = coarser.reshape(-1)[touched]
+            base = 0.0
+            if k > 0:
+                new_base, old_base = self._coarser_at(k, touched, before)
                 # keep each updated cell's prior height: its residual was taken against the
                 # coarser estimate before this update, so shift it by that estimate's change
-                shift = base - old_coarser.reshape(-1)[touched]
-                layer.mean.reshape(-1)[touched] -= np.where(
-                    layer.count.reshape(-1)[touched] > 0, shift, 0).astype(np.float32)
+                seen = layer.count.reshape(-1)[touched] > 0
+                layer.mean.reshape(-1)[touched] -= np.where(seen, new_base - old_base, 0)
+                base = new_base
             _kalman_update(layer, touched, sw[touched], swz[touched] - base * sw[touched],
                            cnt[touched])
-            if k + 1 < self.n_layers:
-                new_est = layer.mean if coarser is None else coarser + layer.mean
-                old_est = old_mean if old_coarser is None else old_coarser + old_mean
-                coarser, old_coarser = _upsample(new_est, 2), _upsample(old_est, 2)
         self.points_fused += n_ok
         return n_ok
+
+    def _coarser_at(self, k: int, cells: np.ndarray, before: list[np.ndarray]):
+        """Sum of layers 0..k-1 above the flat layer-k `cells`, now and before this update."""
+        row, col = np.divmod(cells, self.layers[k].size)
+        new = np.zeros(cells.size, np.float64)
+        old = np.zeros(cells.size, np.float64)
+        for j in range(k):
+            f = k - j
+            parent = (row >> f) * self.layers[j].size + (col >> f)
+            new += self.layers[j].mean.reshape(-1)[parent]
+            old += before[j].reshape(-1)[parent]
+        return new, old
 
     def _lod(self, footprint: np.ndarray, keep: np.ndarray) -> np.ndarray | None:
         """Finest layer index each point may update: the finest whose cell is at least the

@@ -28,7 +28,7 @@ class HeightfieldCaster:
     """Casts rays against `dem`; precomputes the smooth surface and relief bounds once."""
 
     def __init__(self, dem: Dem, smooth_m: float = 0.5, relief_block_m: float = 0.04,
-                 band_samples: int = 8, refine_steps: int = 4, secant_steps: int = 2):
+                 band_samples: int = 8, refine_steps: int = 4, secant_steps: int = 1):
         if max(dem.shape) > _MAX_GRID:
             raise InvalidInput("terrain.dem", dem.shape, f"at most {_MAX_GRID} cells per side")
         self.dem = dem
@@ -94,27 +94,37 @@ class HeightfieldCaster:
         d = dirs.astype(np.float32) if image else _as_image(dirs.reshape(-1, 3).astype(np.float32))
         rays = _Rays(origin, d)
         if image:  # smooth quantities on every 8th pixel, then interpolated (exactly bilinear)
-            grid = _Subsample(shape, step=8)
+            grid = self._subsample(shape)
             coarse = _Rays(origin, grid.take(d))
             z_s_c = self._surface_hit(coarse, origin)
             steep_c, lo_c, hi_c = self._relief(coarse, z_s_c)
             z_s = grid.interp(z_s_c)
-            steep, hi = grid.spread(steep_c, np.maximum), grid.spread(hi_c, np.maximum)
-            lo = grid.spread(lo_c, np.minimum)
+            # conservative: a pixel is complex when any of its 4 surrounding samples is
+            complex_c = ~(steep_c * coarse.tan < 0.6) & np.isfinite(z_s_c)
+            complex_ = grid.spread(complex_c.astype(np.uint8), np.maximum) > 0
+            idx = np.flatnonzero(complex_)
+            lo_at, hi_at = grid.spread_at(lo_c, np.minimum, idx), grid.spread_at(hi_c, np.maximum, idx)
         else:
             z_s = self._surface_hit(rays, origin)
             steep, lo, hi = self._relief(rays, z_s)
-        z = self._secant(rays.on(self.dem), z_s)
-        complex_ = ~(steep * rays.tan < 0.6) & np.isfinite(z_s)
-        if complex_.any():
+            complex_ = ~(steep * rays.tan < 0.6) & np.isfinite(z_s)
             idx = np.flatnonzero(complex_)
-            pick = lambda a: _as_column(a.reshape(-1)[idx])  # noqa: E731
-            zc = self._march_complex(rays.subset(idx), pick(z_s), pick(lo), pick(hi))
+            lo_at, hi_at = lo.reshape(-1)[idx], hi.reshape(-1)[idx]
+        z = self._secant(rays.on(self.dem), z_s)
+        if idx.size:
+            zc = self._march_complex(rays.subset(idx), _as_column(z_s.reshape(-1)[idx]),
+                                     _as_column(lo_at), _as_column(hi_at))
             z.reshape(-1)[idx] = zc.reshape(-1)[: idx.size]
         self.last_complex_fraction = float(complex_.mean())
         t = (z - np.float32(origin[2])) / rays.dz
         t[~(t > 0) | (d[..., 2] >= 0)] = np.nan          # upward or horizontal rays never hit
         return t.reshape(-1)[:n].reshape(shape)
+
+    def _subsample(self, shape: tuple[int, int]) -> "_Subsample":
+        cache = self.__dict__.setdefault("_grids", {})
+        if shape not in cache:
+            cache[shape] = _Subsample(shape, step=8)
+        return cache[shape]
 
     def _surface_hit(self, rays: "_Rays", origin: np.ndarray) -> np.ndarray:
         """z where each ray meets the smooth surface S (secant iteration from below the ray)."""
@@ -167,9 +177,9 @@ class HeightfieldCaster:
         again over the DEM's whole height range; NaN where that finds nothing either."""
         k = np.minimum(np.float32(self.s_grad_max) * rays.tan, np.float32(0.75))
         margin = k * (hi - lo) / (1 - k) + np.float32(2e-3)   # S varies along the band
-        # samples at most ~2 DEM cells apart along the ray (at least band_samples, at most 48)
+        # samples at most ~3 DEM cells apart along the ray (at least band_samples, at most 32)
         reach = float(np.nanmax((hi - lo + 2 * margin) * rays.tan, initial=0.0))
-        n = int(np.clip(np.ceil(reach / (2 * self.dem.resolution)), self.band_samples, 48))
+        n = int(np.clip(np.ceil(reach / (3 * self.dem.resolution)), self.band_samples, 32))
         z, ok = self._march(rays, z_s + hi + margin, z_s + lo - margin, n)
         if not ok.all():
             bad = np.flatnonzero(~ok)
@@ -193,7 +203,11 @@ class _Rays:
         self.bx, self.by = d[..., 0] / self.dz, d[..., 1] / self.dz
         self.ax = np.float32(origin[0]) - self.bx * np.float32(origin[2])
         self.ay = np.float32(origin[1]) - self.by * np.float32(origin[2])
-        self.tan = np.sqrt(self.bx * self.bx + self.by * self.by)
+
+    @property
+    def tan(self) -> np.ndarray:
+        """Horizontal run per unit of descent (tangent of the ray's angle from nadir)."""
+        return np.sqrt(self.bx * self.bx + self.by * self.by)
 
     def on(self, dem: Dem):
         """z -> fractional (col, row) on `dem`'s grid."""
@@ -205,6 +219,7 @@ class _Rays:
     def subset(self, idx: np.ndarray) -> "_Rays":
         """The rays at flat indices `idx`, laid out as a column image."""
         pick = {k: _as_column(v.reshape(-1)[idx]) for k, v in self.__dict__.items()}
+        pick.pop("tan", None)
         return _Rays(None, None, **pick)
 
 
@@ -220,6 +235,8 @@ class _Subsample:
                                                np.arange(self.cols.size)).astype(np.float32)[None, :], shape).copy()
         self.map_r = np.broadcast_to(np.interp(np.arange(shape[0]), self.rows,
                                                np.arange(self.rows.size)).astype(np.float32)[:, None], shape).copy()
+        self.floor_c = np.floor(self.map_c).astype(np.int32)
+        self.floor_r = np.floor(self.map_r).astype(np.int32)
 
     def take(self, a: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(a[self.rows][:, self.cols])
@@ -228,13 +245,22 @@ class _Subsample:
         """Bilinear interpolation of sample values to full resolution."""
         return cv2.remap(a, self.map_c, self.map_r, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    def spread_at(self, a: np.ndarray, op, idx: np.ndarray) -> np.ndarray:
+        """`spread(a, op)` at the flat full-resolution indices idx only."""
+        k = np.ones((2, 2), np.uint8)
+        a = (cv2.dilate if op is np.maximum else cv2.erode)(a, k, anchor=(0, 0),
+                                                             borderType=cv2.BORDER_REPLICATE)
+        r = self.floor_r.reshape(-1)[idx]
+        c = self.floor_c.reshape(-1)[idx]
+        return a[r, c]
+
     def spread(self, a: np.ndarray, op) -> np.ndarray:
         """Conservative upsampling: each pixel takes op (max/min) of the 2x2 samples around it."""
         k = np.ones((2, 2), np.uint8)
         a = (cv2.dilate if op is np.maximum else cv2.erode)(a, k, anchor=(0, 0),
                                                              borderType=cv2.BORDER_REPLICATE)
-        return cv2.remap(a, np.floor(self.map_c), np.floor(self.map_r), cv2.INTER_NEAREST,
-                         borderMode=cv2.BORDER_REPLICATE)
+        return cv2.remap(a, self.floor_c.astype(np.float32), self.floor_r.astype(np.float32),
+                         cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
 
 
 def _lookup(grid: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:

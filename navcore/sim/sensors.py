@@ -26,6 +26,15 @@ class SimulatedRangeSensor:
         self.noise = noise
         self.rng = rng
         self.rays_camera = pixel_rays(intr).astype(np.float32)  # (H, W, 3), z = 1
+        # a seeded bank of N(0, 1) samples, 8 frames' worth; each frame reads a window at a
+        # random offset: independent within a frame, and drawing it costs a copy, not a
+        # Gaussian generator per pixel (a value recurs in other frames at unrelated pixels)
+        self._bank = rng.standard_normal(8 * intr.width * intr.height, dtype=np.float32)
+
+    def _unit_noise(self, shape: tuple[int, int]) -> np.ndarray:
+        n = shape[0] * shape[1]
+        start = int(self.rng.integers(0, self._bank.size - n + 1))
+        return self._bank[start:start + n].reshape(shape)
 
     def true_depth(self, pose: PoseStamped) -> tuple[np.ndarray, np.ndarray]:
         """Depth (H, W) float32 [m] along the optical axis (NaN: no terrain) and the world
@@ -34,17 +43,19 @@ class SimulatedRangeSensor:
         dirs = self.rays_camera @ R.T
         return self.caster.cast(pose.position, dirs), dirs
 
-    def noisy_depth(self, pose: PoseStamped) -> np.ndarray:
-        """(H, W) float32 depth [m] perturbed by the disparity noise model; NaN: none."""
-        depth, _ = self.true_depth(pose)
+    def noisy_depth(self, pose: PoseStamped) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) float32 depth [m] perturbed by the disparity noise model (NaN: none) and
+        the world ray directions (H, W, 3)."""
+        depth, dirs = self.true_depth(pose)
         sigma = depth_sigma(depth, self.intr.f, self.noise)
-        return depth + sigma * self.rng.standard_normal(depth.shape, dtype=np.float32)
+        return depth + sigma * self._unit_noise(depth.shape), dirs
 
     def measure(self, pose: PoseStamped) -> RangeImage:
         """A noisy range image with per-pixel height variance and pixel footprint."""
-        return range_image_from_depth(self.noisy_depth(pose), pose, self.intr, self.noise)
+        depth, dirs = self.noisy_depth(pose)
+        return range_image_from_depth(depth, pose, self.intr, self.noise, dirs)
 
     def measure_frame(self, pose: PoseStamped) -> DepthFrame:
         """A noisy depth frame quantised to millimetres, as a stereo camera delivers it
         (simulation knows the truth, so the estimated pose is the true pose)."""
-        return to_depth_frame(self.noisy_depth(pose), pose, self.intr, truth=pose)
+        return to_depth_frame(self.noisy_depth(pose)[0], pose, self.intr, truth=pose)
