@@ -101,10 +101,11 @@ class ServerProcess:
         self.tmp.cleanup()
 
 
-async def _client(url: str, seconds: float, latencies: list[float]) -> int:
+async def _client(url: str, seconds: float, latencies: list[float], spans: list[float]) -> int:
     import websockets
 
     received = 0
+    first = last = None
     async with websockets.connect(url, max_size=None) as ws:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -117,26 +118,32 @@ async def _client(url: str, seconds: float, latencies: list[float]) -> int:
                 header, _ = unpack(msg)
                 if header.get("type") == "map" and header.get("t_pub_ns"):
                     latencies.append((now - header["t_pub_ns"]) / 1e6)
+                    first, last = first or now, now
                 received += 1
+    if first and last > first:
+        spans.append((last - first) / 1e9)
     return received
 
 
 def bench_ws_latency(clients: int, seconds: float) -> None:
-    srv = ServerProcess(map_rate_hz=5.0)
+    # 2 frames/s x 2.5 = 5 frames/s; the map rate limit above it, so each frame's update goes out
+    srv = ServerProcess(map_rate_hz=10.0)
     try:
-        run_id = srv.start_run(speed=2.5)  # 2 frames/s x 2.5 = 5 frames/s, map updates 5/s
+        run_id = srv.start_run(speed=2.5)
         url = f"ws://127.0.0.1:{srv.port}/api/v1/runs/{run_id}/stream?token={TOKEN}"
         latencies: list[float] = []
+        spans: list[float] = []
 
         async def main():
-            return await asyncio.gather(*[_client(url, seconds, latencies) for _ in range(clients)])
+            return await asyncio.gather(*[_client(url, seconds, latencies, spans)
+                                          for _ in range(clients)])
 
         counts = asyncio.run(main())
         a = np.asarray(latencies)
         _emit("ws_map_latency_p99", float(np.percentile(a, 99)), "ms", clients=clients,
               p50=round(float(np.percentile(a, 50)), 2), max=round(float(a.max()), 2),
               map_messages=int(a.size), messages_per_client=int(np.mean(counts)),
-              map_rate_per_client=round(a.size / clients / seconds, 2))
+              map_rate_per_client=round((a.size / clients - 1) / float(np.mean(spans)), 2))
     finally:
         srv.close()
 
@@ -152,28 +159,30 @@ def _stalled_socket(port: int, path: str) -> socket.socket:
     return s
 
 
-def _frame_rate(srv: ServerProcess, run_id: str, seconds: float) -> float:
-    start = srv.run(run_id)["frame"]
-    time.sleep(seconds)
-    return (srv.run(run_id)["frame"] - start) / seconds
+def _throughput(srv: ServerProcess, run_id: str) -> float:
+    """Frames per second a run at full speed processes, from its start to its end."""
+    t0 = time.monotonic()
+    while (run := srv.run(run_id))["state"] in ("starting", "running"):
+        time.sleep(0.2)
+    return run["frame"] / (time.monotonic() - t0)
 
 
-def bench_stalled(seconds: float) -> None:
+def bench_stalled(repeat: int = 2) -> None:
+    """Throughput of the same full-speed flight, alternately without and with a client that
+    never reads (interleaved, `repeat` times each, to average out machine noise)."""
     srv = ServerProcess(map_rate_hz=5.0)
     try:
-        base_id = srv.start_run(speed=100.0)
-        time.sleep(2)
-        base = _frame_rate(srv, base_id, seconds)
-        httpx.post(f"{srv.url}/api/v1/runs/{base_id}/control", json={"action": "stop"},
-                   headers=AUTH, timeout=10)
-        run_id = srv.start_run(speed=100.0)  # the same flight again, with a stalled client
-        stalled = _stalled_socket(srv.port, f"/api/v1/runs/{run_id}/stream?token={TOKEN}")
-        time.sleep(2)
-        with_stalled = _frame_rate(srv, run_id, seconds)
-        stalled.close()
-        _emit("pipeline_rate_change_with_stalled_client",
-              (with_stalled - base) / base * 100, "%", frames_per_s=round(base, 2),
-              frames_per_s_with_stalled=round(with_stalled, 2))
+        base, stalled_rates = [], []
+        for _ in range(repeat):
+            base.append(_throughput(srv, srv.start_run(speed=100.0)))
+            run_id = srv.start_run(speed=100.0)
+            stalled = _stalled_socket(srv.port, f"/api/v1/runs/{run_id}/stream?token={TOKEN}")
+            stalled_rates.append(_throughput(srv, run_id))
+            stalled.close()
+        b, w = float(np.mean(base)), float(np.mean(stalled_rates))
+        _emit("pipeline_rate_change_with_stalled_client", (w - b) / b * 100, "%",
+              frames_per_s=round(b, 2), frames_per_s_with_stalled=round(w, 2),
+              runs=[round(x, 2) for x in base], runs_stalled=[round(x, 2) for x in stalled_rates])
     finally:
         srv.close()
 
@@ -210,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "ws"):
         bench_ws_latency(args.clients, args.seconds)
     if args.only in (None, "stalled"):
-        bench_stalled(args.seconds)
+        bench_stalled()
     if args.only in (None, "query"):
         bench_query(args.queries)
     return 0

@@ -320,7 +320,8 @@ class Run:
             self._pending_box = box if self._pending_box is None else (
                 min(self._pending_box[0], box[0]), max(self._pending_box[1], box[1]),
                 min(self._pending_box[2], box[2]), max(self._pending_box[3], box[3]))
-        if self._pending_box and time.monotonic() - self._last_map_pub >= 1 / self.settings.map_rate_hz:
+        # 10 % slack so that frames arriving at exactly the map rate are not skipped by jitter
+        if self._pending_box and time.monotonic() - self._last_map_pub >= 0.9 / self.settings.map_rate_hz:
             self.hub.mark_map(self._pending_box, now)
             self._pending_box, self._last_map_pub = None, time.monotonic()
         if detected:

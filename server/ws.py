@@ -34,21 +34,41 @@ def window(run: Run) -> dict:
             "resolution": m.resolution, "origin": list(m.origin())}
 
 
+def _cached(run: Run, key: tuple, build):
+    """Messages are built once per (kind, map state, region) and shared by every client."""
+    cache = run.__dict__.setdefault("_msg_cache", {})
+    if key not in cache:
+        cache[key] = build()
+        while len(cache) > 32:
+            cache.pop(next(iter(cache)))
+    return cache[key]
+
+
+def _elevation(run: Run) -> np.ndarray:
+    """The window's finest elevation, computed once per fused frame."""
+    key = ("elevation", run.frame_index, id(run.pipeline))
+    return _cached(run, key, lambda: run.pipeline.map.view().elevation)
+
+
 def map_message(run: Run, box: tuple[int, int, int, int] | None, t_pub_ns: int) -> bytes | None:
     """Elevation of the global finest region `box` (rows r0:r1, cols c0:c1) clipped to the
     window, as int16; the whole window when box is None."""
+    key = ("map", t_pub_ns, box)  # one publication = one map state: a cache hit needs no lock
+    return _cached(run, key, lambda: _map_message(run, box, t_pub_ns))
+
+
+def _map_message(run: Run, box, t_pub_ns: int) -> bytes | None:
     with run.lock:
-        mmap = run.pipeline.map
         win = window(run)
-        n = mmap.cfg.size
+        n = run.pipeline.map.cfg.size
         r0, r1, c0, c1 = box or (win["start_row"], win["start_row"] + n,
                                  win["start_col"], win["start_col"] + n)
         r0, r1 = max(r0, win["start_row"]), min(r1, win["start_row"] + n)
         c0, c1 = max(c0, win["start_col"]), min(c1, win["start_col"] + n)
         if r0 >= r1 or c0 >= c1:
             return None
-        elev = mmap.view().elevation[r0 - win["start_row"]:r1 - win["start_row"],
-                                     c0 - win["start_col"]:c1 - win["start_col"]]
+        elev = _elevation(run)[r0 - win["start_row"]:r1 - win["start_row"],
+                               c0 - win["start_col"]:c1 - win["start_col"]].copy()
     finite = np.isfinite(elev)
     offset = float(np.round(np.median(elev[finite]), 2)) if finite.any() else 0.0
     q = np.clip(np.round((np.nan_to_num(elev, nan=offset) - offset) / ELEV_SCALE), -32767, 32767)
@@ -60,6 +80,12 @@ def map_message(run: Run, box: tuple[int, int, int, int] | None, t_pub_ns: int) 
 
 
 def landing_message(run: Run, t_pub_ns: int) -> bytes | None:
+    lmap = run.pipeline.landing
+    key = ("landing", id(lmap), t_pub_ns)
+    return _cached(run, key, lambda: _landing_message(run, t_pub_ns))
+
+
+def _landing_message(run: Run, t_pub_ns: int) -> bytes | None:
     with run.lock:
         lmap = run.pipeline.landing
         if lmap is None:
