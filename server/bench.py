@@ -13,22 +13,17 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import socket
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 
 from navcore.link import unpack
+from server.process import ServerProcess as _Server
 
 TOKEN = "bench-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-ROOT = Path(__file__).resolve().parent.parent
 
 BENCH_MISSION = """\
 # Benchmark flight: a long straight line over rocks, 512 x 512 map at 6 cm.
@@ -52,36 +47,11 @@ def _emit(name: str, value: float, unit: str, **extra) -> None:
     print(json.dumps({"name": name, "value": round(value, 3), "unit": unit, **extra}), flush=True)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class ServerProcess:
-    """uvicorn in a child process with a temporary missions and logs folder."""
+class ServerProcess(_Server):
+    """The server with the benchmark mission; `start_run` and `run` over HTTP."""
 
     def __init__(self, map_rate_hz: float = 5.0):
-        self.tmp = tempfile.TemporaryDirectory()
-        missions = Path(self.tmp.name) / "missions"
-        missions.mkdir()
-        (missions / "bench.yaml").write_text(BENCH_MISSION)
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "LANDING_API_TOKEN": TOKEN, "LANDING_MISSIONS_DIR": str(missions),
-               "LANDING_LOGS_DIR": str(Path(self.tmp.name) / "logs"), "LANDING_DEMO_MISSION": "",
-               "LANDING_MAP_RATE_HZ": str(map_rate_hz), "LANDING_VIEWER_PORT": "0"}
-        self.proc = subprocess.Popen([sys.executable, "-m", "server", "--port", str(self.port)],
-                                     cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.2)
-        raise RuntimeError("server did not start")
+        super().__init__({"bench": BENCH_MISSION}, TOKEN, {"LANDING_MAP_RATE_HZ": str(map_rate_hz)})
 
     def start_run(self, speed: float) -> str:
         r = httpx.post(f"{self.url}/api/v1/runs", json={"mission": "bench", "speed": speed},
@@ -91,14 +61,6 @@ class ServerProcess:
 
     def run(self, run_id: str) -> dict:
         return httpx.get(f"{self.url}/api/v1/runs/{run_id}", timeout=10).json()
-
-    def close(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self.tmp.cleanup()
 
 
 async def _client(url: str, seconds: float, latencies: list[float], spans: list[float]) -> int:

@@ -8,18 +8,14 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import httpx
 import pytest
+
+from server.process import ServerProcess
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).parent / "artifacts"
-ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and os.environ.get("E2E_REQUIRED") != "1",
                                 reason="Debian chromium is not installed (CI installs it)")
@@ -44,40 +40,10 @@ pipeline: {detect_period: 1.0}
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture()
 def server(tmp_path):
-    missions = tmp_path / "missions"
-    missions.mkdir()
-    (missions / "e2e.yaml").write_text(MISSION)
-    port = _free_port()
-    env = {**os.environ, "LANDING_API_TOKEN": "e2e-token", "LANDING_MISSIONS_DIR": str(missions),
-           "LANDING_LOGS_DIR": str(tmp_path / "logs"), "LANDING_DEMO_MISSION": "",
-           "LANDING_VIEWER_PORT": "0"}
-    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", str(port)], cwd=ROOT,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.3)
-    else:
-        proc.kill()
-        pytest.fail(f"server did not start: {proc.stdout.read().decode()[-2000:]}")
-    yield url
-    proc.terminate()
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    with ServerProcess({"e2e": MISSION}, "e2e-token", root=tmp_path) as srv:
+        yield srv.url
 
 
 def test_console_run_circle_site(server):

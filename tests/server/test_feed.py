@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -15,6 +13,7 @@ import numpy as np
 import pytest
 
 from navcore import logio
+from server.process import ServerProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 TOKEN = "feed-token"
@@ -38,12 +37,6 @@ pipeline: {detect_period: 1.0}
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture()
 def recorded(tmp_path) -> tuple[Path, Path]:
     """A mission file and the log and products of its CLI run."""
@@ -59,23 +52,8 @@ def recorded(tmp_path) -> tuple[Path, Path]:
 
 @pytest.fixture()
 def server(tmp_path, recorded):
-    missions, _ = recorded
-    port = _free_port()
-    env = {**os.environ, "LANDING_API_TOKEN": TOKEN, "LANDING_MISSIONS_DIR": str(missions),
-           "LANDING_LOGS_DIR": str(tmp_path / "logs"), "LANDING_DEMO_MISSION": "",
-           "LANDING_VIEWER_PORT": "0"}
-    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", str(port)], cwd=ROOT,
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(200):
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    yield url, port
-    proc.terminate()
-    proc.wait(10)
+    with ServerProcess({"feedtiny": MISSION}, TOKEN, root=tmp_path / "srv") as srv:
+        yield srv.url, srv.port
 
 
 def test_feed_plays_the_log_into_a_live_run(tmp_path, recorded, server):
