@@ -21,7 +21,6 @@ def _source(args: argparse.Namespace):
     """(mission, frames, count, world rocks) of a simulated flight or a recorded log."""
     from navcore import logio
     from navcore.config import Mission
-    from navcore.depth import range_image
     from navcore.sim.source import SimulatedFlight
 
     if args.log:

@@ -8,7 +8,6 @@ what changed. HTTP handlers read state under the run's lock and never wait for a
 from __future__ import annotations
 
 import logging
-import math
 import queue
 import threading
 import time
@@ -21,7 +20,6 @@ import numpy as np
 from navcore import logio
 from navcore.config import Mission
 from navcore.depth import range_image
-from navcore.errors import InvalidInput, NavcoreError
 from navcore.pipeline import Pipeline
 from navcore.query import QueryResult, query, validate_circle
 from navcore.sim.source import SimulatedFlight
@@ -459,13 +457,3 @@ class RunManager:
                     pass
         for run in list(self.runs.values()):
             run.join(timeout)
-
-
-def check_float(name: str, value: float) -> float:
-    """Reject NaN and infinities with an error naming the field."""
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InvalidInput(name, value, "must be a finite number")
-    return float(value)
-
-
-__all__ = ["Run", "RunManager", "NotFound", "Conflict", "NavcoreError", "check_float"]
