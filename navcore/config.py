@@ -242,6 +242,55 @@ class PipelineConfig(_Strict):
     detect_period: Positive = 2.0
 
 
+# --------------------------------------------------------------------------- closed loop
+class VehicleConfig(_Strict):
+    """Kinematic vehicle and its battery: speeds [m/s], acceleration [m/s²], energy [Wh],
+    power [W] in cruise (at `max_speed`) and hover; `reserve_fraction` of the battery is
+    kept for an emergency landing."""
+
+    max_speed: Positive = 2.0
+    max_accel: Positive = 1.0
+    climb_rate: Positive = 1.0
+    descent_rate: Positive = 0.8
+    battery_wh: Positive = 40.0
+    cruise_w: Positive = 360.0
+    hover_w: Positive = 320.0
+    reserve_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.2
+
+
+class LandingConfig(_Strict):
+    """Landing behaviour: target circle (`x`, `y`, `radius` [m]); survey lawnmower at
+    `survey_height` [m] above terrain, lines overlapping by `overlap` of the swath; fallback
+    search `fallback_radius` [m]; a chosen site is re-evaluated (circle `reevaluate_radius`)
+    once the vehicle is within `reevaluate_distance` [m]; transit at `cruise_height` [m]."""
+
+    x: float
+    y: float
+    radius: Positive = 3.0
+    survey_height: Positive = 4.0
+    overlap: Annotated[float, Field(ge=0, lt=1)] = 0.3
+    fallback_radius: Positive = 30.0
+    reevaluate_distance: Positive = 3.0
+    reevaluate_radius: Positive = 1.0
+    cruise_height: Positive = 5.0
+
+
+class FaultConfig(_Strict):
+    """A fault injected at `t_s` [s]: `battery_drop` loses `fraction` of the battery
+    capacity at once; `emergency` is the operator's emergency-landing command."""
+
+    t_s: NonNegative
+    kind: Literal["battery_drop", "emergency"]
+    fraction: Annotated[float, Field(gt=0, le=1)] | None = None
+
+    @model_validator(mode="after")
+    def _fraction(self) -> "FaultConfig":
+        if self.kind == "battery_drop" and self.fraction is None:
+            raise ValueError("kind 'battery_drop' needs 'fraction' (0, 1]")
+        return self
+
+
+
 # --------------------------------------------------------------------------- mission
 class Mission(_Strict):
     """A whole mission: terrain, flight, sensors and every stage's configuration."""
@@ -256,6 +305,9 @@ class Mission(_Strict):
     detector: DetectorConfig = DetectorConfig()
     query: QueryConfig = QueryConfig()
     pipeline: PipelineConfig = PipelineConfig()
+    vehicle: VehicleConfig = VehicleConfig()
+    landing: LandingConfig | None = None  # closed-loop landing (navcore.closed_loop)
+    faults: list[FaultConfig] = []
     seed: int = 0
     base_dir: str = Field(default=".", exclude=True)
 
@@ -322,3 +374,4 @@ def load_detector_config(path: str | Path) -> DetectorConfig:
     except ValidationError as err:
         problems = [f"detector.{p}" for p in format_validation_error(err)]
         raise MissionError(str(path), problems) from None
+

@@ -1,0 +1,140 @@
+"""Landing in closed loop: simulated vehicle + range sensor + pipeline + landing behaviour.
+
+Every `1 / flight.frame_rate` s the sensor images the terrain from the vehicle's current
+pose, the pipeline fuses it, faults due by then fire, and the behaviour ticks and commands
+the vehicle; the vehicle integrates at `dt_s` in between. Ends at touchdown, timeout or an
+empty battery.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from navcore.autonomy import Event, LandingBehaviour
+from navcore.config import FaultConfig, Mission
+from navcore.depth import range_image
+from navcore.detect import LandingMap
+from navcore.errors import InvalidInput
+from navcore.eval import truth_unsafe
+from navcore.geometry import Intrinsics
+from navcore.pipeline import Pipeline
+from navcore.sim.raycast import HeightfieldCaster
+from navcore.sim.sensors import SimulatedRangeSensor
+from navcore.sim.terrain import World, load_world
+from navcore.sim.vehicle import Vehicle
+
+MIN_IMAGING_AGL_M = 1.0   # no frames below this height (take-off, final descent) [m]
+
+
+@dataclass
+class ClosedLoopResult:
+    """Outcome of a closed-loop flight. `touchdown_safe`: ground truth of the touchdown
+    cell (None when it cannot be judged); `end`: touchdown | timeout | battery_empty."""
+
+    end: str
+    case: str | None
+    touchdown_xy: tuple[float, float] | None
+    touchdown_safe: bool | None
+    time_s: float
+    energy_used_wh: float
+    remaining_wh: float
+    events: list[Event] = field(default_factory=list)
+    frames: int = 0
+
+    def to_dict(self) -> dict:
+        return {"end": self.end, "case": self.case, "touchdown_xy": self.touchdown_xy,
+                "touchdown_safe": self.touchdown_safe, "time_s": round(self.time_s, 2),
+                "energy_used_wh": round(self.energy_used_wh, 3),
+                "remaining_wh": round(self.remaining_wh, 3), "frames": self.frames,
+                "events": [e.to_dict() for e in self.events]}
+
+
+def check_target(mission: Mission, world: World) -> None:
+    """Raise `InvalidInput` naming `landing` when the target circle leaves the terrain."""
+    c = mission.landing
+    if c is None:
+        raise InvalidInput("landing", None, "closed-loop landing needs a 'landing' block")
+    x0, y0, x1, y1 = world.dem.extent
+    if not (x0 <= c.x - c.radius and c.x + c.radius <= x1
+            and y0 <= c.y - c.radius and c.y + c.radius <= y1):
+        raise InvalidInput("landing", {"x": c.x, "y": c.y, "radius": c.radius},
+                           f"target circle must lie inside the terrain [{x0:g}, {y0:g}, {x1:g},"
+                           f" {y1:g}] m")
+
+
+def touchdown_truth(world: World, lmap: LandingMap | None, mission: Mission,
+                    x: float, y: float) -> bool | None:
+    """Whether the touchdown point is truly safe (`navcore.eval.truth_unsafe` on the
+    landing map's grid); None when the point lies outside the map window."""
+    if lmap is None:
+        return None
+    r, c = lmap.cell_of(x, y)
+    n = lmap.label.shape[0]
+    if not (0 <= r < n and 0 <= c < n):
+        return None
+    return not bool(truth_unsafe(world, lmap, mission.detector)[r, c])
+
+
+def fly_closed_loop(mission: Mission, world: World | None = None, max_time_s: float = 600.0,
+                    dt_s: float = 0.05) -> ClosedLoopResult:
+    """Fly `mission` (which needs a `landing` block) until touchdown, timeout or an empty
+    battery; take-off from the first flight waypoint."""
+    if not (math.isfinite(max_time_s) and max_time_s > 0):
+        raise InvalidInput("max_time_s", max_time_s, "must be a positive number of seconds")
+    world = world or load_world(mission.terrain, Path(mission.base_dir))
+    check_target(mission, world)
+    intr = Intrinsics.from_config(mission.camera)
+    sensor = SimulatedRangeSensor(HeightfieldCaster(world.dem), intr, mission.stereo_noise,
+                                  np.random.default_rng(mission.seed))
+    home = mission.flight.waypoints[0][:2] if mission.flight.waypoints else None
+    if home is None:
+        raise InvalidInput("flight.waypoints", None, "closed loop takes off from waypoint 0")
+    vehicle = Vehicle(mission.vehicle, world.dem, float(home[0]), float(home[1]), dt_s)
+    pipe = Pipeline(mission)
+    behaviour = LandingBehaviour(mission, intr, (float(home[0]), float(home[1])))
+    faults = sorted(mission.faults, key=lambda f: f.t_s)
+    steps_per_frame = max(round(1 / (mission.flight.frame_rate * dt_s)), 1)
+    frames, end, step = 0, "timeout", 0
+    while vehicle.t_ns < max_time_s * 1e9:
+        if step % steps_per_frame == 0:
+            t_ns = vehicle.t_ns
+            while faults and faults[0].t_s * 1e9 <= t_ns:
+                _fire(faults.pop(0), vehicle, behaviour, t_ns)
+            if vehicle.height_agl() >= MIN_IMAGING_AGL_M:
+                pipe.feed(range_image(sensor.measure_frame(vehicle.pose()), mission.stereo_noise))
+                frames += 1
+            pipe.t_ns = t_ns
+            cmd = behaviour.tick(t_ns, pipe, vehicle)
+            if cmd is not None:
+                vehicle.apply(cmd)
+            if behaviour.state == "landed":
+                end = "touchdown"
+                break
+        if vehicle.empty:
+            end = "battery_empty"
+            break
+        vehicle.step()
+        step += 1
+    xy = (float(vehicle.pos[0]), float(vehicle.pos[1])) if end == "touchdown" else None
+    safe = None
+    if xy is not None:
+        safe = touchdown_truth(world, pipe.detect(), mission, *xy)
+    return ClosedLoopResult(end, behaviour.case, xy, safe, vehicle.t_ns / 1e9, vehicle.used_wh,
+                            vehicle.energy_wh, behaviour.events, frames)
+
+
+def _fire(fault: FaultConfig, vehicle: Vehicle, behaviour: LandingBehaviour, t_ns: int) -> None:
+    """Apply one due fault to the vehicle or the behaviour at `t_ns`."""
+    behaviour.t_ns = t_ns
+    if fault.kind == "battery_drop":
+        vehicle.drain(fault.fraction)
+        behaviour.note("fault", f"battery drop of {fault.fraction:.0%} at {fault.t_s:.1f} s",
+                       fault=fault.kind, fraction=fault.fraction,
+                       remaining_wh=round(vehicle.energy_wh, 3))
+    else:
+        behaviour.note("fault", f"operator emergency at {fault.t_s:.1f} s", fault=fault.kind)
+        behaviour.emergency("operator emergency command")
