@@ -87,6 +87,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_land(args: argparse.Namespace) -> int:
+    """Fly a mission's landing behaviour in closed loop and report where it touched down."""
+    from navcore.closed_loop import fly_closed_loop
+
+    result = fly_closed_loop(load_mission(args.mission), max_time_s=args.max_time)
+    out = result.to_dict()
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / "landing_result.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps(out if args.events else {k: v for k, v in out.items() if k != "events"}))
+    return 0
+
+
 def cmd_feed(args: argparse.Namespace) -> int:
     """Play a recorded log into a live run's ingest WebSocket at real time x speed."""
     from navcore.feed import feed
@@ -167,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--config", required=True, help="YAML with a detector block")
     d.add_argument("--out", help="write here instead of into run_dir")
     d.set_defaults(func=cmd_detect)
+
+    la = sub.add_parser("land", help="fly a mission's landing behaviour in closed loop")
+    la.add_argument("mission", help="mission YAML file with a 'landing' block")
+    la.add_argument("--out", help="write landing_result.json (with every event) here")
+    la.add_argument("--events", action="store_true", help="print the events too")
+    la.add_argument("--max-time", type=float, default=600.0, help="give up after this [s]")
+    la.set_defaults(func=cmd_land)
 
     f = sub.add_parser("feed", help="play a log into a live run, emulating a vehicle")
     f.add_argument("log", help="mcap log")

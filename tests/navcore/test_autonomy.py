@@ -233,3 +233,23 @@ def test_site_rejected_on_approach_picks_next():
     assert kinds.count("site_selected") == 2 and "site_rejected" in kinds
     assert "no_valid_site" in next(e for e in beh.events if e.kind == "site_rejected").data["reason"]
     assert (beh.site.x, beh.site.y) != (first.x, first.y) and cmd.kind == "fly_to"
+
+
+def test_cli_land_reports_the_touchdown(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-m", "navcore", "land", "missions/land_target.yaml",
+                          "--out", str(tmp_path)], cwd=root, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["end"] == "touchdown" and summary["case"] == "target"
+    assert summary["touchdown_safe"] is True
+    saved = json.loads((tmp_path / "landing_result.json").read_text())
+    assert any(e["kind"] == "touchdown" for e in saved["events"])
+    bad = subprocess.run([sys.executable, "-m", "navcore", "land", "missions/rockfield.yaml"],
+                         cwd=root, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "landing" in bad.stderr and "Traceback" not in bad.stderr
