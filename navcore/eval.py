@@ -473,8 +473,9 @@ def plot_cellsize(table: list[dict], edges_m: tuple[float, ...], path: Path) -> 
 
 # =========================================================================== command line
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("study", choices=["rocks", "cellsize"],
-                   help="rocks: Figure 10 (rates per rock size); cellsize: Figure 11")
+    p.add_argument("study", choices=["rocks", "cellsize", "behaviour"],
+                   help="rocks: Figure 10 (rates per rock size); cellsize: Figure 11; "
+                        "behaviour: closed-loop landings (navcore.eval_behaviour)")
     p.add_argument("--flights", type=int, default=None,
                    help="rocks: flights in all (default 140); cellsize: terrains, each flown "
                         "at every cell size (default 20)")
@@ -495,6 +496,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-confidence", type=float, default=None,
                    help="detector min_confidence (default 1.0: every cell of the safe landing "
                         "area confidently observed)")
+    p.add_argument("--runs", type=int, default=None,
+                   help="behaviour: closed-loop runs (default 60)")
+    p.add_argument("--emergency-fraction", type=float, default=None,
+                   help="behaviour: fraction of runs with an emergency fault (default 0.25)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -522,6 +527,10 @@ def _detector(args: argparse.Namespace, default: DetectorConfig) -> DetectorConf
 
 def main(args: argparse.Namespace) -> int:
     """Run a study, write DIR/results.json and plots, print the aggregated table."""
+    if args.study == "behaviour":
+        from navcore import eval_behaviour
+
+        return eval_behaviour.main(args)
     _check_args(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
