@@ -115,6 +115,7 @@ class LandingBehaviour:
         self.rejected: list[tuple[float, float]] = []
         self.t_ns = 0
         self._emergency_reason: str | None = None
+        self._new_target: tuple[float, float, float] | None = None
 
     # ----------------------------------------------------------------- api
     def emergency(self, reason: str = "operator command") -> None:
@@ -122,11 +123,32 @@ class LandingBehaviour:
         if self.case != EMERGENCY:
             self._emergency_reason = reason
 
+    def set_target(self, x: float, y: float, radius: float) -> None:
+        """Change the target circle [m] (taken at the next tick, unless already descending
+        or in an emergency): the behaviour then queries the new target from where it is."""
+        self._new_target = (float(x), float(y), float(radius))
+
+    def _retarget(self) -> None:
+        x, y, radius = self._new_target
+        self._new_target = None
+        if self.state in ("landing", "landed") or self.case == EMERGENCY:
+            self.note("target_ignored", f"new target ({x:.1f}, {y:.1f}, r={radius:.1f}) ignored:"
+                      f" {self.state if self.case != EMERGENCY else 'emergency'}", x=x, y=y,
+                      radius=radius)
+            return
+        self.cfg = self.cfg.model_copy(update={"x": x, "y": y, "radius": radius})
+        self.case, self.site, self.surveyed, self.rejected = None, None, False, []
+        self.state, self.legs = "route", []
+        self.note("target_changed", f"target changed to ({x:.1f}, {y:.1f}, r={radius:.1f})",
+                  x=x, y=y, radius=radius)
+
     def tick(self, t_ns: int, pipe: Querier, veh: VehicleView) -> Command | None:
         """Advance the state machine; the new command, or None to keep the current one."""
         self.t_ns = t_ns
         if self.state == "landed":
             return None
+        if self._new_target is not None:
+            self._retarget()
         if veh.landed and self.state == "landing":
             self.state = "landed"
             self.note("touchdown", f"touched down at ({veh.pos[0]:.2f}, {veh.pos[1]:.2f})",

@@ -8,7 +8,9 @@ empty battery.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from navcore.sim.raycast import HeightfieldCaster
 from navcore.sim.sensors import SimulatedRangeSensor
 from navcore.sim.terrain import World, load_world
 from navcore.sim.vehicle import Vehicle
+from navcore.types import DepthFrame
 
 MIN_IMAGING_AGL_M = 1.0   # no frames below this height (take-off, final descent) [m]
 
@@ -79,52 +82,80 @@ def touchdown_truth(world: World, lmap: LandingMap | None, mission: Mission,
     return not bool(truth_unsafe(world, lmap, mission.detector)[r, c])
 
 
+class ClosedLoop:
+    """The closed loop one frame at a time: `frames()` yields each depth frame; the caller
+    fuses it into `pipeline` (under `lock` when given) and the loop then lets the behaviour
+    tick (under the same lock) and integrates the vehicle until the next frame."""
+
+    def __init__(self, mission: Mission, world: World | None = None, dt_s: float = 0.05,
+                 pipeline: Pipeline | None = None, lock=None):
+        self.mission = mission
+        self.world = world or load_world(mission.terrain, Path(mission.base_dir))
+        check_target(mission, self.world)
+        home = mission.flight.waypoints[0][:2] if mission.flight.waypoints else None
+        if home is None:
+            raise InvalidInput("flight.waypoints", None, "closed loop takes off from waypoint 0")
+        self.intr = Intrinsics.from_config(mission.camera)
+        self.sensor = SimulatedRangeSensor(HeightfieldCaster(self.world.dem), self.intr,
+                                           mission.stereo_noise, np.random.default_rng(mission.seed))
+        self.vehicle = Vehicle(mission.vehicle, self.world.dem, float(home[0]), float(home[1]), dt_s)
+        self.pipe = pipeline or Pipeline(mission)
+        self.lock = lock or contextlib.nullcontext()
+        self.behaviour = LandingBehaviour(mission, self.intr, (float(home[0]), float(home[1])))
+        self.dt_s = dt_s
+        self.end = "timeout"
+        self.frames_taken = 0
+
+    def frames(self, max_time_s: float = 600.0) -> Iterator[DepthFrame]:
+        """Depth frames at the camera rate until touchdown, timeout or an empty battery."""
+        if not (math.isfinite(max_time_s) and max_time_s > 0):
+            raise InvalidInput("max_time_s", max_time_s, "must be a positive number of seconds")
+        veh, mission = self.vehicle, self.mission
+        faults = sorted(mission.faults, key=lambda f: f.t_s)
+        steps_per_frame = max(round(1 / (mission.flight.frame_rate * self.dt_s)), 1)
+        step = 0
+        while veh.t_ns < max_time_s * 1e9:
+            if step % steps_per_frame == 0:
+                t_ns = veh.t_ns
+                while faults and faults[0].t_s * 1e9 <= t_ns:
+                    _fire(faults.pop(0), veh, self.behaviour, t_ns)
+                if veh.height_agl() >= MIN_IMAGING_AGL_M:
+                    yield self.sensor.measure_frame(veh.pose())
+                    self.frames_taken += 1
+                with self.lock:
+                    self.pipe.t_ns = t_ns
+                    cmd = self.behaviour.tick(t_ns, self.pipe, veh)
+                if cmd is not None:
+                    veh.apply(cmd)
+                if self.behaviour.state == "landed":
+                    self.end = "touchdown"
+                    return
+            if veh.empty:
+                self.end = "battery_empty"
+                return
+            veh.step()
+            step += 1
+
+    def result(self) -> ClosedLoopResult:
+        veh, behaviour = self.vehicle, self.behaviour
+        xy = (float(veh.pos[0]), float(veh.pos[1])) if self.end == "touchdown" else None
+        safe = None
+        if xy is not None:
+            with self.lock:
+                lmap = self.pipe.detect()
+            safe = touchdown_truth(self.world, lmap, self.mission, *xy)
+        return ClosedLoopResult(self.end, behaviour.case, xy, safe, veh.t_ns / 1e9, veh.used_wh,
+                                veh.energy_wh, behaviour.events, self.frames_taken)
+
+
 def fly_closed_loop(mission: Mission, world: World | None = None, max_time_s: float = 600.0,
                     dt_s: float = 0.05) -> ClosedLoopResult:
     """Fly `mission` (which needs a `landing` block) until touchdown, timeout or an empty
     battery; take-off from the first flight waypoint."""
-    if not (math.isfinite(max_time_s) and max_time_s > 0):
-        raise InvalidInput("max_time_s", max_time_s, "must be a positive number of seconds")
-    world = world or load_world(mission.terrain, Path(mission.base_dir))
-    check_target(mission, world)
-    intr = Intrinsics.from_config(mission.camera)
-    sensor = SimulatedRangeSensor(HeightfieldCaster(world.dem), intr, mission.stereo_noise,
-                                  np.random.default_rng(mission.seed))
-    home = mission.flight.waypoints[0][:2] if mission.flight.waypoints else None
-    if home is None:
-        raise InvalidInput("flight.waypoints", None, "closed loop takes off from waypoint 0")
-    vehicle = Vehicle(mission.vehicle, world.dem, float(home[0]), float(home[1]), dt_s)
-    pipe = Pipeline(mission)
-    behaviour = LandingBehaviour(mission, intr, (float(home[0]), float(home[1])))
-    faults = sorted(mission.faults, key=lambda f: f.t_s)
-    steps_per_frame = max(round(1 / (mission.flight.frame_rate * dt_s)), 1)
-    frames, end, step = 0, "timeout", 0
-    while vehicle.t_ns < max_time_s * 1e9:
-        if step % steps_per_frame == 0:
-            t_ns = vehicle.t_ns
-            while faults and faults[0].t_s * 1e9 <= t_ns:
-                _fire(faults.pop(0), vehicle, behaviour, t_ns)
-            if vehicle.height_agl() >= MIN_IMAGING_AGL_M:
-                pipe.feed(range_image(sensor.measure_frame(vehicle.pose()), mission.stereo_noise))
-                frames += 1
-            pipe.t_ns = t_ns
-            cmd = behaviour.tick(t_ns, pipe, vehicle)
-            if cmd is not None:
-                vehicle.apply(cmd)
-            if behaviour.state == "landed":
-                end = "touchdown"
-                break
-        if vehicle.empty:
-            end = "battery_empty"
-            break
-        vehicle.step()
-        step += 1
-    xy = (float(vehicle.pos[0]), float(vehicle.pos[1])) if end == "touchdown" else None
-    safe = None
-    if xy is not None:
-        safe = touchdown_truth(world, pipe.detect(), mission, *xy)
-    return ClosedLoopResult(end, behaviour.case, xy, safe, vehicle.t_ns / 1e9, vehicle.used_wh,
-                            vehicle.energy_wh, behaviour.events, frames)
+    loop = ClosedLoop(mission, world, dt_s)
+    for frame in loop.frames(max_time_s):
+        loop.pipe.feed(range_image(frame, mission.stereo_noise))
+    return loop.result()
 
 
 def _fire(fault: FaultConfig, vehicle: Vehicle, behaviour: LandingBehaviour, t_ns: int) -> None:

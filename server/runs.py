@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from navcore import logio
+from navcore.closed_loop import ClosedLoop
 from navcore.config import Mission
+from navcore.errors import InvalidInput
 from navcore.depth import range_image
 from navcore.pipeline import Pipeline
 from navcore.query import QueryResult, query, validate_circle
@@ -30,6 +32,7 @@ from server.settings import Settings
 log = logging.getLogger("server.runs")
 
 ACTIVE = ("starting", "running", "paused")
+MAX_CLOSED_LOOP_S = 900.0  # a closed-loop landing run gives up after this flight time [s]
 
 
 class NotFound(LookupError):
@@ -97,12 +100,17 @@ class Run:
         self._flight: SimulatedFlight | None = None
         self._world = None
         self._stopped = False
+        self.loop: ClosedLoop | None = None
+        self._behaviour_seen = 0
         self._thread = threading.Thread(target=self._work, name=f"run-{run_id}", daemon=True)
 
     # ----------------------------------------------------------------- lifecycle
     def start(self) -> None:
         """Prepare the source (may raise: nothing is left behind), open the log, start."""
-        if self.source == "sim":
+        if self.source == "sim" and self.mission.landing is not None:
+            # closed loop: the vehicle obeys the landing behaviour, which sees this run's map
+            self.loop = ClosedLoop(self.mission, pipeline=self.pipeline, lock=self.lock)
+        elif self.source == "sim":
             self._flight = SimulatedFlight(self.mission)
             poses = self._flight.poses
             self.frames_total = len(poses)
@@ -124,6 +132,9 @@ class Run:
             raise Conflict(f"run {self.id} is {self.state}; '{action}' needs an active run")
         if action == "seek" and self.source == "live":
             raise Conflict("seek is not available for live runs")
+        if action == "seek" and self.loop is not None:
+            raise Conflict("seek is not available for closed-loop landing runs (the operator's"
+                           " commands cannot be replayed)")
         if action == "speed":
             self.speed = float(value)
         self._controls.put((action, value))
@@ -134,7 +145,12 @@ class Run:
 
     # ----------------------------------------------------------------- worker
     def _frames(self, start_ns: int | None) -> Iterator[DepthFrame]:
-        if self.source == "sim":
+        if self.loop is not None:
+            for frame in self.loop.frames(MAX_CLOSED_LOOP_S):
+                self._publish_behaviour()
+                yield frame
+            self._publish_behaviour()
+        elif self.source == "sim":
             flight, self._flight = self._flight, None
             if flight is None:  # replaying again after a seek: same world, same noise seed
                 flight = SimulatedFlight(self.mission, world=self._world)
@@ -341,6 +357,49 @@ class Run:
     def _set_state(self, state: str) -> None:
         self.state = state
         self.hub.mark("status", time.time_ns())
+
+    # ----------------------------------------------------------------- behaviour
+    def _behaviour_loop(self) -> ClosedLoop:
+        if self.loop is None:
+            raise Conflict(f"run {self.id} has no landing behaviour (its mission has no"
+                           " 'landing' block)")
+        if self.state not in ACTIVE:
+            raise Conflict(f"run {self.id} is {self.state}; the landing behaviour has ended")
+        return self.loop
+
+    def command_emergency(self, reason: str) -> None:
+        """Operator's emergency landing: taken by the behaviour at its next tick."""
+        self._behaviour_loop().behaviour.emergency(reason or "operator command")
+
+    def set_target(self, x: float, y: float, radius: float) -> None:
+        validate_circle(x, y, radius)
+        loop = self._behaviour_loop()
+        x0, y0, x1, y1 = loop.world.dem.extent
+        if not (x0 <= x - radius and x + radius <= x1 and y0 <= y - radius and y + radius <= y1):
+            raise InvalidInput("target", {"x": x, "y": y, "radius": radius},
+                               f"must lie inside the terrain [{x0:g}, {y0:g}, {x1:g}, {y1:g}] m")
+        loop.behaviour.set_target(x, y, radius)
+
+    def behaviour_state(self) -> dict:
+        if self.loop is None:
+            raise NotFound(f"run {self.id} has no landing behaviour")
+        b, v = self.loop.behaviour, self.loop.vehicle
+        return {"state": b.state, "case": b.case, "end": self.loop.end if self.state not in ACTIVE else None,
+                "target": {"x": b.cfg.x, "y": b.cfg.y, "radius": b.cfg.radius},
+                "site": b.site.to_dict() if b.site else None,
+                "vehicle": {"x": float(v.pos[0]), "y": float(v.pos[1]),
+                            "height_agl_m": round(float(v.height_agl()), 3),
+                            "energy_wh": round(float(v.energy_wh), 4),
+                            "remaining_range_m": round(float(v.remaining_range_m(True)), 2)},
+                "events": [e.to_dict() for e in b.events]}
+
+    def _publish_behaviour(self) -> None:
+        """Every new behaviour decision becomes a run event (WebSocket, log, history)."""
+        events = self.loop.behaviour.events
+        for ev in events[self._behaviour_seen:]:
+            d = ev.to_dict()
+            self.event(f"behaviour.{d['kind']}", d["message"], d.get("data") or {})
+        self._behaviour_seen = len(events)
 
     # ----------------------------------------------------------------- events
     def event(self, kind: str, message: str, data: dict | None = None) -> dict:

@@ -174,6 +174,42 @@ class CirclePublic(BaseModel):
     result: QueryResultPublic | None
 
 
+# --------------------------------------------------------------------------- behaviour
+class EmergencyCommand(_Body):
+    """Command an emergency landing of a closed-loop run: the best site within reach, now."""
+
+    reason: str = Field("operator command", max_length=200)
+
+
+class TargetPut(_Body):
+    """A new target circle [m] for a closed-loop run's landing behaviour."""
+
+    x: float = Field(ge=-1e7, le=1e7)
+    y: float = Field(ge=-1e7, le=1e7)
+    radius: float = Field(gt=0, le=1000)
+
+
+class BehaviourEvent(BaseModel):
+    t_ns: int
+    kind: str
+    message: str
+    data: dict[str, Any]
+
+
+class BehaviourPublic(BaseModel):
+    """The landing behaviour of a closed-loop run: its state (route | survey | approach |
+    landing | landed), case (target | fallback | emergency), target circle, chosen site,
+    vehicle (position, height, energy, remaining range with reserve) and every decision."""
+
+    state: str
+    case: str | None
+    end: str | None
+    target: dict[str, float]
+    site: dict[str, Any] | None
+    vehicle: dict[str, float]
+    events: list[BehaviourEvent]
+
+
 # --------------------------------------------------------------------------- logs
 class LogPublic(BaseModel):
     name: str

@@ -8,8 +8,9 @@ from navcore import logio
 from navcore.config import Mission
 from server.deps import Auth, LogsDep, MissionsDep, RunDep, RunsDep
 from server.runs import NotFound
-from server.schemas import (CirclePublic, CirclePut, ControlRequest, LandingQuery,
-                            QueryResultPublic, RunCreate, RunPublic)
+from server.schemas import (BehaviourPublic, CirclePublic, CirclePut, ControlRequest,
+                            EmergencyCommand, LandingQuery, QueryResultPublic, RunCreate,
+                            RunPublic, TargetPut)
 from server.store import check_name
 
 router = APIRouter(prefix="/runs", tags=["runs"])
@@ -76,3 +77,23 @@ def put_circle(circle_id: str, body: CirclePut, run: RunDep) -> dict:
                dependencies=[Auth])
 def delete_circle(circle_id: str, run: RunDep) -> None:
     run.delete_circle(check_name(circle_id, field="circle_id"))
+
+
+@router.get("/{run_id}/behaviour", response_model=BehaviourPublic)
+def get_behaviour(run: RunDep) -> dict:
+    """State and history of a closed-loop run's landing behaviour (404 for other runs)."""
+    return run.behaviour_state()
+
+
+@router.post("/{run_id}/emergency", response_model=BehaviourPublic, dependencies=[Auth])
+def command_emergency(body: EmergencyCommand, run: RunDep) -> dict:
+    """Emergency landing now: 409 when the run has no landing behaviour or has ended."""
+    run.command_emergency(body.reason)
+    return run.behaviour_state()
+
+
+@router.put("/{run_id}/target", response_model=BehaviourPublic, dependencies=[Auth])
+def put_target(body: TargetPut, run: RunDep) -> dict:
+    """Change the landing target circle; 422 when it leaves the terrain."""
+    run.set_target(body.x, body.y, body.radius)
+    return run.behaviour_state()

@@ -823,6 +823,9 @@ def test_every_mutating_route_needs_the_token(client, app):
         ("DELETE", "/api/v1/runs/{run_id}/circles/{circle_id}"): (f"/runs/{rid}/circles/c1", {}),
         ("POST", "/api/v1/logs"): ("/logs?name=auth.mcap", {"content": log_bytes}),
         ("PUT", "/api/v1/viewer/{run_id}"): (f"/viewer/{rid}", {}),
+        ("POST", "/api/v1/runs/{run_id}/emergency"): (f"/runs/{rid}/emergency", {"json": {}}),
+        ("PUT", "/api/v1/runs/{run_id}/target"): (f"/runs/{rid}/target",
+                                                  {"json": {"x": 6, "y": 6, "radius": 1}}),
     }
     paths = client.get("/openapi.json").json()["paths"]
     mutating = {(m.upper(), path) for path, ops in paths.items() for m in ops

@@ -129,6 +129,8 @@ def test_openapi_document_lists_every_route(contract_app):
         f"{API}/runs/{{run_id}}/map": {"get"}, f"{API}/runs/{{run_id}}/map.json": {"get"},
         f"{API}/logs": {"get", "post"}, f"{API}/logs/{{name}}": {"get"},
         f"{API}/viewer": {"get"}, f"{API}/viewer/{{run_id}}": {"put"},
+        f"{API}/runs/{{run_id}}/behaviour": {"get"},
+        f"{API}/runs/{{run_id}}/emergency": {"post"}, f"{API}/runs/{{run_id}}/target": {"put"},
     }
     assert {p: set(ops) for p, ops in paths.items()} == expected
     assert doc["info"]["title"] == "Landing station"
