@@ -12,6 +12,7 @@ import { initCircles } from './panels/circles.js';
 import { initTimeline } from './panels/timeline.js';
 import { initEvents, initCamera, initViewer } from './panels/extras.js';
 import { initPlan, fitPlan } from './panels/plan.js';
+import { initBehaviour } from './panels/behaviour.js';
 import { gridBox, unionBox } from './geo.js';
 
 const PNG_LAYERS = ['variance', 'slope', 'roughness', 'count'];
@@ -105,6 +106,7 @@ function initMap() {
   });
   bus.emit('mode');
   bus.on('map', () => renderLegendThrottled());
+  bus.on('behaviour', () => renderLegendThrottled());
   window.addEventListener('keydown', (e) => {
     if (e.target.closest('input, textarea, select')) return;
     if (e.key === 'c') setTool(mapView.tool === 'circle' ? 'pan' : 'circle');
@@ -178,6 +180,11 @@ function renderLegend() {
   parts.push(el('div', { class: 'legend-row' },
     el('span', { class: 'sym sym-site' }), 'site', el('span', { class: 'sym sym-remembered' }), 'remembered',
     el('span', { class: 'sym sym-best' }), 'best in circle'));
+  if (state.behaviour?.available && state.behaviour.runId === state.runId) {
+    parts.push(el('div', { class: 'legend-row' },
+      el('span', { class: 'sym sym-target' }), 'target', el('span', { class: 'sw', style: { background: '#ffd166' } }), 'survey plan / swath',
+      el('span', { class: 'sw', style: { background: '#f78cff' } }), 'chosen site', el('span', { class: 'sw', style: { background: '#ff6b9a' } }), '✕ touchdown'));
+  }
   setChildren(box, parts);
 }
 
@@ -210,6 +217,13 @@ function exposeState() {
     get stream() { return streamStats(); },
     get tiles() { return state.elev.tiles.size; },
     get drawMs() { return mapView.frameMs; },
+    /** landing behaviour of the connected run: null unless GET /behaviour answered 200 */
+    get behaviour() {
+      const b = state.behaviour;
+      if (!b?.available || b.runId !== state.runId) return null;
+      return { state: b.data?.state ?? null, case: b.data?.case ?? null, target: b.target, site: b.site,
+               survey: b.survey ? b.survey.waypoints.length : 0, touchdown: b.touchdown, events: (b.history || []).map(e => e.kind) };
+    },
     /** canvas CSS pixel of world (x, y) */
     worldToCanvas: (x, y) => mapView.view.toScreen(x, y),
     /** same as worldToCanvas: CSS px relative to the canvas' top-left corner */
@@ -233,6 +247,7 @@ function boot() {
   initEvents();
   initCamera();
   initViewer();
+  initBehaviour(mapView);
   exposeState();
   setTool('pan');
   renderLegend();

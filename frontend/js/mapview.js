@@ -15,6 +15,7 @@ const COLOURS = {
   ok: '#5fd35f', insufficient_data: '#f5d547', no_valid_site: '#ff5c5c',
   site: '#39e27a', remembered: '#7fdbff', best: '#ffd166', vehicle: '#ff6b9a',
   trajectory: '#ff6b9a', footprint: '#ffd6e5', window: 'rgba(255,255,255,0.35)',
+  target: '#ffd166', survey: '#ffd166', bsite: '#f78cff', touchdown: '#ff6b9a',
   path: '#8be9fd', swath: 'rgba(139,233,253,0.16)', terrain: 'rgba(255,255,255,0.5)',
 };
 
@@ -370,7 +371,77 @@ export class MapView {
     if (this.options.trajectory) this._trajectory();
     if (this.options.footprint) this._footprint();
     if (this.options.sites) this._sites();
+    this._behaviour();
     this._vehicle();
+  }
+
+  /** Landing behaviour (closed-loop runs): planned survey lines + swath outline, target, site, touchdown. */
+  _behaviour() {
+    const b = this.model.behaviour;
+    if (!b || !b.available || b.runId !== this.model.runId) return;
+    const { ctx, view } = this;
+    const sv = b.survey;
+    if (sv && sv.waypoints?.length >= 2) {
+      const wps = sv.waypoints;
+      if (Number.isFinite(sv.swath) && sv.swath > 0) {
+        // the union of the planned camera swath: a thick stroke, its outline via destination-out
+        const w = sv.swath * view.scale;
+        const off = this._swathCanvas ||= document.createElement('canvas');
+        if (off.width !== this.canvas.width || off.height !== this.canvas.height) { off.width = this.canvas.width; off.height = this.canvas.height; }
+        const o = off.getContext('2d');
+        o.setTransform(1, 0, 0, 1, 0, 0);
+        o.clearRect(0, 0, off.width, off.height);
+        o.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+        const path = () => { o.beginPath(); wps.forEach((p, i) => { const [sx, sy] = view.toScreen(p[0], p[1]); if (i) o.lineTo(sx, sy); else o.moveTo(sx, sy); }); };
+        o.lineCap = 'butt'; o.lineJoin = 'miter'; o.miterLimit = 2;
+        path(); o.strokeStyle = COLOURS.survey; o.lineWidth = w + 3; o.stroke();
+        o.globalCompositeOperation = 'destination-out';
+        path(); o.lineWidth = w; o.strokeStyle = '#000'; o.stroke();
+        o.globalCompositeOperation = 'source-over';
+        path(); o.lineWidth = w; o.strokeStyle = 'rgba(255,209,102,0.07)'; o.stroke();
+        ctx.save();
+        ctx.setTransform(1, 0, 0, 1, 0, 0);
+        ctx.globalAlpha = 0.8;
+        ctx.drawImage(off, 0, 0);
+        ctx.restore();
+      }
+      this._poly(wps);
+      ctx.strokeStyle = COLOURS.survey;
+      ctx.lineWidth = 1.5;
+      ctx.setLineDash([8, 5]);
+      ctx.stroke();
+      ctx.setLineDash([]);
+    }
+    const t = b.target;
+    if (t && Number.isFinite(t.x) && Number.isFinite(t.radius)) {
+      const [sx, sy] = view.toScreen(t.x, t.y);
+      const r = Math.max(3, t.radius * view.scale);
+      ctx.beginPath(); ctx.arc(sx, sy, r, 0, Math.PI * 2);
+      ctx.strokeStyle = 'rgba(0,0,0,0.6)'; ctx.lineWidth = 5; ctx.stroke();
+      ctx.strokeStyle = COLOURS.target; ctx.lineWidth = 2.5; ctx.setLineDash([3, 4]); ctx.stroke(); ctx.setLineDash([]);
+      ctx.beginPath();
+      ctx.moveTo(sx - 7, sy); ctx.lineTo(sx + 7, sy); ctx.moveTo(sx, sy - 7); ctx.lineTo(sx, sy + 7);
+      ctx.lineWidth = 1.5; ctx.stroke();
+      ctx.fillStyle = COLOURS.target; ctx.font = '11px system-ui, sans-serif';
+      ctx.fillText('target', sx + r * 0.72 + 4, sy - r * 0.72 - 4);
+    }
+    const s = b.site;
+    if (s && Number.isFinite(s.x)) {
+      const [sx, sy] = view.toScreen(s.x, s.y);
+      ctx.beginPath(); ctx.arc(sx, sy, 7, 0, Math.PI * 2);
+      ctx.strokeStyle = COLOURS.bsite; ctx.lineWidth = 2.5; ctx.stroke();
+      ctx.beginPath(); ctx.arc(sx, sy, 2.5, 0, Math.PI * 2); ctx.fillStyle = COLOURS.bsite; ctx.fill();
+    }
+    const td = b.touchdown;
+    if (td && Number.isFinite(td.x)) {
+      const [sx, sy] = view.toScreen(td.x, td.y);
+      ctx.beginPath();
+      ctx.moveTo(sx - 8, sy - 8); ctx.lineTo(sx + 8, sy + 8); ctx.moveTo(sx + 8, sy - 8); ctx.lineTo(sx - 8, sy + 8);
+      ctx.strokeStyle = '#000'; ctx.lineWidth = 5; ctx.stroke();
+      ctx.strokeStyle = COLOURS.touchdown; ctx.lineWidth = 2.5; ctx.stroke();
+      ctx.fillStyle = COLOURS.touchdown; ctx.font = '11px system-ui, sans-serif';
+      ctx.fillText('touchdown', sx + 10, sy + 4);
+    }
   }
 
   _poly(points, close = false) {

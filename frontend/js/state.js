@@ -30,6 +30,7 @@ export const state = {
   priorStatus: '',          // '' | 'loading' | 'ok' | 'unavailable' | error text
   plannedCircles: {},       // mission -> [circle] (local, before a run)
   streamState: 'idle',
+  behaviour: emptyBehaviourState(), // landing behaviour of a closed-loop run (panels/behaviour.js)
   counters: { mapMessages: 0, landingMessages: 0, siteMessages: 0, statusMessages: 0, poseMessages: 0 },
 };
 
@@ -46,7 +47,13 @@ export function resetLive() {
   state.circles = new Map();
   state.selectedCircle = null;
   state.events = [];
+  state.behaviour = emptyBehaviourState();
   for (const k of Object.keys(state.counters)) state.counters[k] = 0;
+}
+
+export function emptyBehaviourState() {
+  return { runId: null, available: false, checked: false, data: null, final: false,
+           survey: null, site: null, touchdown: null, target: null, history: [] };
 }
 
 const PLANNED_KEY = 'landing.plannedCircles';

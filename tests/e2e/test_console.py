@@ -40,10 +40,20 @@ pipeline: {detect_period: 1.0}
 """
 
 
+LAND_TARGET = (Path(__file__).resolve().parents[2] / "missions" / "land_target.yaml").read_text()
+
+
 @pytest.fixture()
 def server(tmp_path):
-    with ServerProcess({"e2e": MISSION}, "e2e-token", root=tmp_path) as srv:
+    missions = {"e2e": MISSION, "land_target": LAND_TARGET}
+    with ServerProcess(missions, "e2e-token", root=tmp_path) as srv:
         yield srv.url
+
+
+def _launch(pw):
+    return pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+        "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"])
 
 
 def test_console_run_circle_site(server):
@@ -51,9 +61,7 @@ def test_console_run_circle_site(server):
 
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        browser = _launch(pw)
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
@@ -82,4 +90,31 @@ def test_console_run_circle_site(server):
         finally:
             browser.close()
     assert "ok" in status.lower()
+    assert not errors, errors
+
+
+def test_console_follows_a_closed_loop_landing(server):
+    """A land_target run: the behaviour panel appears and follows it to touchdown."""
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as pw:
+        browser = _launch(pw)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            page.goto(f"{server}/#token=e2e-token")
+            page.get_by_test_id("mission-item").filter(has_text="land_target").first.click()
+            page.locator("select").filter(has_text="×1").first.select_option(label="×8")
+            page.get_by_test_id("start-run").click()
+            page.get_by_test_id("behaviour-panel").wait_for(state="visible", timeout=30_000)
+            page.wait_for_function(
+                "() => document.querySelector('[data-testid=behaviour-state]')"
+                "?.textContent.includes('landed')", timeout=90_000)
+            page.screenshot(path=str(ARTIFACTS / "console_behaviour.png"))
+            events = page.get_by_test_id("behaviour-event").all_inner_texts()
+        finally:
+            browser.close()
+    assert any("survey" in e for e in events) and any("touch" in e for e in events)
     assert not errors, errors

@@ -6,6 +6,7 @@ import { state, bus, savePlannedCircles } from '../state.js';
 import { el, setChildren, $, fmt, throttle } from '../util.js';
 import { putCircle, deleteCircle, circlesForMap } from '../live.js';
 import { alertError } from '../alerts.js';
+import { hasBehaviour, setTargetFromCircle } from './behaviour.js';
 
 let mapView = null;
 const items = new Map(); // id -> li
@@ -13,6 +14,7 @@ const items = new Map(); // id -> li
 export function initCircles(view) {
   mapView = view;
   for (const t of ['circles', 'mode', 'run', 'mission']) bus.on(t, render);
+  bus.on('behaviour', throttle(render, 1000));
   bus.on('status', throttle(render, 1000));
   render();
 }
@@ -56,6 +58,7 @@ function build(c) {
       label,
       el('span', { class: 'badge ci-status', dataset: { testid: 'circle-status' } }, ''),
       el('label', { class: 'ci-em' }, emergency, 'emergency'),
+      el('button', { class: 'icon ci-target', title: 'set the landing behaviour\'s target to this circle (PUT /target)', dataset: { testid: 'set-target' }, hidden: true }, 'Set target from circle'),
       el('button', { class: 'icon ci-goto', title: 'centre the map on this circle' }, 'go'),
       el('button', { class: 'icon danger ci-delete', title: 'delete this circle', dataset: { testid: 'circle-delete' } }, '✕')),
     el('div', { class: 'ci-geo muted' }),
@@ -64,6 +67,7 @@ function build(c) {
   label.addEventListener('change', () => change(current(), { label: label.value.trim() }));
   emergency.addEventListener('change', () => change(current(), { emergency: emergency.checked }));
   li.querySelector('.ci-delete').addEventListener('click', (e) => { e.stopPropagation(); deleteCircle(c.id); });
+  li.querySelector('.ci-target').addEventListener('click', (e) => { e.stopPropagation(); const cc = current(); if (cc) setTargetFromCircle(cc); });
   li.querySelector('.ci-goto').addEventListener('click', (e) => { e.stopPropagation(); const cc = current(); if (cc) goto(cc.x, cc.y, cc.radius); });
   li.addEventListener('click', (e) => {
     if (e.target.closest('input,button,tr')) return;
@@ -103,6 +107,7 @@ function update(li, c) {
   const label = li.querySelector('.ci-label');
   if (document.activeElement !== label) label.value = c.label || '';
   li.querySelector('.ci-emergency').checked = !!c.emergency;
+  li.querySelector('.ci-target').hidden = !(state.mode === 'live' && hasBehaviour());
   const r = c.result;
   const status = state.mode === 'plan' ? 'planned' : r ? r.status : c.pending ? 'pending' : 'no result';
   const badge = li.querySelector('.ci-status');
