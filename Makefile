@@ -24,6 +24,8 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
+	@if command -v node >/dev/null 2>&1; then node --test frontend/tests/; \
+	else echo "node not found: console logic tests (frontend/tests) skipped"; fi
 
 bench: $(STAMP)
 	$(BIN)/python -m navcore bench
