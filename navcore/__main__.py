@@ -57,11 +57,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 if frame is None:
                     break
                 image = range_image(frame, mission.stereo_noise)
-            before = pipe._last_detect_ns
-            pipe.feed(image)
+            detected = pipe.feed(image)
             if recorder:
                 recorder.write_frame(frame)
-                if pipe._last_detect_ns != before:
+                if detected:
                     recorder.write_landing(frame.t_ns, pipe.landing)
         lmap = pipe.detect()
         if recorder:

@@ -25,8 +25,9 @@ class Pipeline:
         self.t_ns = 0
         self._last_detect_ns: int | None = None
 
-    def feed(self, image: RangeImage) -> None:
-        """Move the window under the vehicle and fuse one range image."""
+    def feed(self, image: RangeImage) -> bool:
+        """Move the window under the vehicle and fuse one range image; True when the
+        periodic detection ran on this frame (the landing map and sites changed)."""
         self.t_ns = image.t_ns
         with self.timer.stage("map"):
             x, y = image.pose.position[:2]
@@ -35,6 +36,8 @@ class Pipeline:
         period_ns = int(self.mission.pipeline.detect_period * 1e9)
         if self._last_detect_ns is None or image.t_ns - self._last_detect_ns >= period_ns:
             self.detect()
+            return True
+        return False
 
     def detect(self) -> LandingMap:
         """Run the detector on the current map and refresh the site memory."""

@@ -98,7 +98,7 @@ def load_pipeline(run_dir: Path) -> Pipeline:
     mission = Mission.model_validate_json((run_dir / "mission.json").read_text())
     with np.load(run_dir / "state.npz") as state:
         mmap = MultiResolutionMap.from_state(mission.map, dict(state))
-    memory = SiteMemory.from_list(json.loads((run_dir / "sites.json").read_text())["remembered"])
-    pipe = Pipeline(mission, mmap, memory)
-    pipe.t_ns = int(json.loads((run_dir / "sites.json").read_text())["t_ns"])
+    sites = json.loads((run_dir / "sites.json").read_text())
+    pipe = Pipeline(mission, mmap, SiteMemory.from_list(sites["remembered"]))
+    pipe.t_ns = int(sites["t_ns"])
     return pipe

@@ -281,10 +281,8 @@ class Run:
         """Fuse one frame, record it, re-evaluate circles after a detection, publish."""
         t_start = time.perf_counter()
         with self.lock:
-            before = self.pipeline._last_detect_ns
             image = range_image(frame, self.mission.stereo_noise)
-            self.pipeline.feed(image)
-            detected = self.pipeline._last_detect_ns != before
+            detected = self.pipeline.feed(image)
             if detected:
                 self._detect_wall = time.monotonic()
                 self._evaluate_circles()

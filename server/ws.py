@@ -15,7 +15,7 @@ import time
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from navcore.geometry import Intrinsics, pixel_rays
+from navcore.geometry import Intrinsics
 from server.deps import token_ok
 from server.hub import Subscriber
 from navcore.link import decode_depth_frame, pack
@@ -115,9 +115,10 @@ def footprint(run: Run) -> list[tuple[float, float]]:
     pose = run.pose
     if pose is None:
         return []
-    c = run.mission.camera
-    intr = Intrinsics.from_config(c)
-    rays = pixel_rays(intr)[[0, 0, -1, -1], [0, -1, -1, 0]]
+    intr = Intrinsics.from_config(run.mission.camera)
+    u = (np.array([0, intr.width - 1, intr.width - 1, 0]) - intr.cx) / intr.f
+    v = (np.array([0, 0, intr.height - 1, intr.height - 1]) - intr.cy) / intr.f
+    rays = np.stack([u, v, np.ones(4)], axis=1)  # image corners, camera frame, z = 1
     height = run.health.get("agl_m") or 5.0  # height above the last frame's ground [m]
     corners = pose.position + height * rays @ pose.T_world_camera[:3, :3].T
     return [(float(x), float(y)) for x, y, _ in corners]
