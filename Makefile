@@ -1,8 +1,10 @@
 # make run   - set up the virtual environment (first use) and start the ground station with
 #              the demo mission (console at http://127.0.0.1:8000/, token printed at start)
 # make demo  - fly the demo mission on the command line and write its products to out/
-# make test  - set up the virtual environment (first use) and run the test suite
+# make test  - set up the virtual environment and Debian's chromium (first use), run the tests
 PY ?= python3
+CHROMIUM := /usr/bin/chromium
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
@@ -15,6 +17,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# the browser test drives Debian's chromium (Playwright cannot download a browser here)
+$(CHROMIUM):
+	$(SUDO) apt-get update -q
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium
+
 run: $(STAMP)
 	$(BIN)/python -m server --demo rockfield
 
@@ -22,10 +29,9 @@ demo: $(STAMP)
 	$(BIN)/python -m navcore run missions/rockfield.yaml --out out/rockfield
 	@echo "products in out/rockfield (landing.png, sites.json, summary.json, ...)"
 
-test: $(STAMP)
+test: $(STAMP) $(CHROMIUM)
 	$(BIN)/python -m pytest -q -n 2
-	@if command -v node >/dev/null 2>&1; then node --test frontend/tests/; \
-	else echo "node not found: console logic tests (frontend/tests) skipped"; fi
+	node --test frontend/tests/
 
 bench: $(STAMP)
 	$(BIN)/python -m navcore bench

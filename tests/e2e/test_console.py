@@ -6,7 +6,6 @@ waits for a site to be listed. Screenshots are kept in tests/e2e/artifacts/.
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 
@@ -17,8 +16,6 @@ from server.process import ServerProcess
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).parent / "artifacts"
 
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and os.environ.get("E2E_REQUIRED") != "1",
-                                reason="Debian chromium is not installed (CI installs it)")
 
 MISSION = """\
 # A small rock field for the browser test.
@@ -50,71 +47,60 @@ def server(tmp_path):
         yield srv.url
 
 
-def _launch(pw):
-    return pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-        "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"])
-
-
-def test_console_run_circle_site(server):
+@pytest.fixture()
+def page():
+    """A headless Debian chromium page (1400 x 900); fails the test on any script error."""
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(exist_ok=True)
+    errors: list[str] = []
     with sync_playwright() as pw:
-        browser = _launch(pw)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
         try:
-            page.goto(f"{server}/#token=e2e-token")
-            page.get_by_test_id("mission-item").filter(has_text="e2e").first.click()
-            page.get_by_test_id("start-run").click()
-            page.wait_for_function("() => window.consoleState && window.consoleState.mapCells > 500",
-                                   timeout=60_000)
-            page.screenshot(path=str(ARTIFACTS / "console_map.png"))
-            canvas = page.get_by_test_id("map-canvas")
-            box = canvas.bounding_box()
-            # a circle around the middle of the flight line: world (12, 12)
-            cx, cy = page.evaluate("() => window.consoleState.worldToScreen(12, 12)")
-            edge_x, _ = page.evaluate("() => window.consoleState.worldToScreen(15, 12)")
-            page.keyboard.down("Shift")
-            page.mouse.move(box["x"] + cx, box["y"] + cy)
-            page.mouse.down()
-            page.mouse.move(box["x"] + edge_x, box["y"] + cy, steps=8)
-            page.mouse.up()
-            page.keyboard.up("Shift")
-            page.get_by_test_id("circle-item").first.wait_for(timeout=20_000)
-            page.get_by_test_id("site-row").first.wait_for(timeout=60_000)
-            status = page.get_by_test_id("circle-status").first.inner_text()
-            page.screenshot(path=str(ARTIFACTS / "console_circle.png"))
+            p = browser.new_page(viewport={"width": 1400, "height": 900})
+            p.on("pageerror", lambda e: errors.append(str(e)))
+            yield p
         finally:
             browser.close()
+    assert not errors, errors
+
+
+def test_console_run_circle_site(server, page):
+    page.goto(f"{server}/#token=e2e-token")
+    page.get_by_test_id("mission-item").filter(has_text="e2e").first.click()
+    page.get_by_test_id("start-run").click()
+    page.wait_for_function("() => window.consoleState && window.consoleState.mapCells > 500",
+                           timeout=60_000)
+    page.screenshot(path=str(ARTIFACTS / "console_map.png"))
+    box = page.get_by_test_id("map-canvas").bounding_box()
+    # a circle around the middle of the flight line: world (12, 12), radius 3 m
+    cx, cy = page.evaluate("() => window.consoleState.worldToScreen(12, 12)")
+    edge_x, _ = page.evaluate("() => window.consoleState.worldToScreen(15, 12)")
+    page.keyboard.down("Shift")
+    page.mouse.move(box["x"] + cx, box["y"] + cy)
+    page.mouse.down()
+    page.mouse.move(box["x"] + edge_x, box["y"] + cy, steps=8)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    page.get_by_test_id("circle-item").first.wait_for(timeout=20_000)
+    page.get_by_test_id("site-row").first.wait_for(timeout=60_000)
+    status = page.get_by_test_id("circle-status").first.inner_text()
+    page.screenshot(path=str(ARTIFACTS / "console_circle.png"))
     assert "ok" in status.lower()
-    assert not errors, errors
 
 
-def test_console_follows_a_closed_loop_landing(server):
+def test_console_follows_a_closed_loop_landing(server, page):
     """A land_target run: the behaviour panel appears and follows it to touchdown."""
-    from playwright.sync_api import sync_playwright
-
-    ARTIFACTS.mkdir(exist_ok=True)
-    with sync_playwright() as pw:
-        browser = _launch(pw)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        try:
-            page.goto(f"{server}/#token=e2e-token")
-            page.get_by_test_id("mission-item").filter(has_text="land_target").first.click()
-            page.locator("select").filter(has_text="×1").first.select_option(label="×8")
-            page.get_by_test_id("start-run").click()
-            page.get_by_test_id("behaviour-panel").wait_for(state="visible", timeout=30_000)
-            page.wait_for_function(
-                "() => document.querySelector('[data-testid=behaviour-state]')"
-                "?.textContent.includes('landed')", timeout=90_000)
-            page.screenshot(path=str(ARTIFACTS / "console_behaviour.png"))
-            events = page.get_by_test_id("behaviour-event").all_inner_texts()
-        finally:
-            browser.close()
+    page.goto(f"{server}/#token=e2e-token")
+    page.get_by_test_id("mission-item").filter(has_text="land_target").first.click()
+    page.locator("select").filter(has_text="×1").first.select_option(label="×8")
+    page.get_by_test_id("start-run").click()
+    page.get_by_test_id("behaviour-panel").wait_for(state="visible", timeout=30_000)
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=behaviour-state]')"
+        "?.textContent.includes('landed')", timeout=90_000)
+    page.screenshot(path=str(ARTIFACTS / "console_behaviour.png"))
+    events = page.get_by_test_id("behaviour-event").all_inner_texts()
     assert any("survey" in e for e in events) and any("touch" in e for e in events)
-    assert not errors, errors

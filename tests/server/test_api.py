@@ -188,7 +188,9 @@ def test_sim_run_create_list_get(client):
     run = r.json()
     assert run["mission"] == "tiny" and run["source"] == "sim" and run["speed"] == 100
     assert run["state"] in ("starting", "running", "finished")
-    assert run["frames_total"] == TINY_FRAMES and run["duration_ns"] == 6_000_000_000
+    # flight (simulated) time of the planned frames, not a wall clock
+    flight_ns = int((TINY_FRAMES - 1) * 1e9 / mission_of(TINY).flight.frame_rate)
+    assert run["frames_total"] == TINY_FRAMES and run["duration_ns"] == flight_ns
     assert run["log"] == f"{run['id']}.mcap" and run["error"] is None
     assert [x["id"] for x in client.get(f"{API}/runs").json()] == [run["id"]]
 

@@ -10,6 +10,7 @@ import types
 import urllib.request
 
 import numpy as np
+import trimesh  # a viser dependency
 import pytest
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -156,7 +157,6 @@ def test_align_grid_moves_labels_by_the_origin_offset():
 
 
 def test_encode_glb_round_trips_through_trimesh():
-    trimesh = pytest.importorskip("trimesh")
     v, f, c = terrain_mesh(plane(), None, ORIGIN, RES)
     glb = encode_glb(v, f, c)
     magic, version, length = struct.unpack("<4sII", glb[:12])
