@@ -219,7 +219,6 @@ class _Rays:
     def subset(self, idx: np.ndarray) -> "_Rays":
         """The rays at flat indices `idx`, laid out as a column image."""
         pick = {k: _as_column(v.reshape(-1)[idx]) for k, v in self.__dict__.items()}
-        pick.pop("tan", None)
         return _Rays(None, None, **pick)
 
 
