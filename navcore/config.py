@@ -152,6 +152,7 @@ class FlightConfig(_Strict):
     pattern: Annotated[LinePattern | LawnmowerPattern, Field(discriminator="kind")] | None = None
     speed: Positive = 1.0
     frame_rate: Positive = 2.0
+    hover_s: NonNegative = 0.0  # stereo mode: hover at every waypoint, the first included [s]
     seed: int = 0
 
     @model_validator(mode="after")
@@ -177,6 +178,138 @@ class StereoNoiseConfig(_Strict):
 
     disparity_sigma_px: NonNegative = 0.25
     baseline: Positive = 4.8
+
+
+Rect = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax [m]
+XYZ = tuple[float, float, float]
+
+
+class RenderConfig(_Strict):
+    """Camera images rendered from the terrain (stereo mode): a multi-octave albedo of RMS
+    relative contrast `albedo_contrast`, Lambert shading by a sun at `sun_azimuth_deg`
+    (0 = +x, 90 = +y) and `sun_elevation_deg`, `ambient` light; optional shot noise (a pixel
+    at white collects `full_well_e` electrons) and Gaussian blur `blur_sigma_px` [px].
+    `poor_texture` regions have their albedo contrast scaled by `poor_texture_factor`."""
+
+    albedo_contrast: Annotated[float, Field(ge=0, le=1)] = 0.35
+    sun_azimuth_deg: float = 135.0
+    sun_elevation_deg: Annotated[float, Field(gt=0, le=90)] = 40.0
+    ambient: Annotated[float, Field(ge=0, le=1)] = 0.25
+    shot_noise: bool = False
+    full_well_e: Positive = 4000.0
+    blur_sigma_px: NonNegative = 0.0
+    poor_texture: list[Rect] = []
+    poor_texture_factor: Annotated[float, Field(ge=0, le=1)] = 0.03
+    texture_seed: int = 0
+
+
+class ImuConfig(_Strict):
+    """Accelerometer and gyro at `rate_hz`: white noise densities and bias random walks
+    (continuous time), initial bias spread (1 sigma). Defaults: the ADIS16448 MEMS IMU as
+    described in the EuRoC MAV dataset's sensor file. Gravity: Mars, 3.721 m/s²."""
+
+    rate_hz: Annotated[float, Field(ge=20, le=2000)] = 200.0
+    accel_noise_density: NonNegative = 2.0e-3   # m/s²/√Hz
+    gyro_noise_density: NonNegative = 1.6968e-4  # rad/s/√Hz
+    accel_bias_rw: NonNegative = 3.0e-3         # m/s³/√Hz
+    gyro_bias_rw: NonNegative = 1.9393e-5        # rad/s²/√Hz
+    accel_bias_sigma: NonNegative = 0.02         # m/s²
+    gyro_bias_sigma: NonNegative = 5.0e-4        # rad/s
+    gravity: Positive = 3.721                    # m/s²
+
+
+class LrfConfig(_Strict):
+    """Laser range finder, one reading per camera frame along `axis_body` (unit vector in
+    the body frame, from the body origin): noise `sigma_m` [m], readings beyond
+    `max_range_m` [m] or lost with probability `dropout` are missing (NaN)."""
+
+    axis_body: XYZ = (0.0, 0.0, -1.0)
+    sigma_m: NonNegative = 0.02
+    max_range_m: Positive = 40.0
+    dropout: Annotated[float, Field(ge=0, lt=1)] = 0.0
+
+    @model_validator(mode="after")
+    def _unit(self) -> "LrfConfig":
+        n = sum(a * a for a in self.axis_body) ** 0.5
+        if abs(n - 1.0) > 1e-3:
+            raise ValueError(f"axis_body must be a unit vector (got norm {n:.4f})")
+        return self
+
+
+class TrackerConfig(_Strict):
+    """KLT feature tracker: up to `max_features` corners at least `min_distance_px` apart,
+    pyramidal Lucas-Kanade (`window_px`, `pyramid_levels`), forward-backward check
+    (`fb_max_px`), RANSAC on the fundamental matrix (`ransac_px`); replenished when fewer
+    than `min_features` survive or a grid cell of the image is empty."""
+
+    max_features: Annotated[int, Field(ge=8, le=2000)] = 150
+    min_features: Annotated[int, Field(ge=4, le=2000)] = 100
+    quality: Annotated[float, Field(gt=0, lt=1)] = 0.01
+    min_distance_px: Positive = 20.0
+    window_px: Annotated[int, Field(ge=5, le=63)] = 21
+    pyramid_levels: Annotated[int, Field(ge=0, le=6)] = 3
+    fb_max_px: Positive = 1.0
+    ransac_px: Positive = 1.0
+    grid: Annotated[int, Field(ge=1, le=16)] = 4
+
+
+class VioConfig(_Strict):
+    """Range-VIO (gtsam fixed-lag smoother over IMU, feature and range-facet factors):
+    `lag_s` [s] smoothing window, pixel noise `pixel_sigma_px`, LRF facet noise
+    `range_sigma_m`; the estimate is `degraded` when fewer than `min_tracks` features are
+    in use or a sensor gap exceeds `max_gap_s`."""
+
+    lag_s: Positive = 2.0
+    pixel_sigma_px: Positive = 1.0
+    range_sigma_m: Positive = 0.05
+    min_tracks: Annotated[int, Field(ge=3)] = 15
+    max_gap_s: Positive = 0.25
+    init_frames: Annotated[int, Field(ge=2, le=50)] = 5
+
+
+class KeyframeConfig(_Strict):
+    """Keyframe buffer (paper Section 4): a new keyframe when the image overlap with the
+    last keyframe, for a fronto-parallel plane at the LRF distance, falls below
+    `max_overlap` (and never below `min_overlap`), with at least `min_tracked` features
+    tracked in all keyframes of the window and the current image; `buffer` keyframes
+    kept; bundle adjustment over the last `window` keyframes and the current image."""
+
+    min_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.4
+    max_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.9
+    min_tracked: Annotated[int, Field(ge=4)] = 20
+    buffer: Annotated[int, Field(ge=2, le=100)] = 10
+    window: Annotated[int, Field(ge=2, le=20)] = 4
+    max_iterations: Annotated[int, Field(ge=1, le=100)] = 10
+
+    @model_validator(mode="after")
+    def _order(self) -> "KeyframeConfig":
+        if self.min_overlap >= self.max_overlap:
+            raise ValueError(f"min_overlap ({self.min_overlap}) must be < max_overlap"
+                             f" ({self.max_overlap})")
+        if self.window > self.buffer:
+            raise ValueError(f"window ({self.window}) must be <= buffer ({self.buffer})")
+        return self
+
+
+class StereoConfig(_Strict):
+    """Dense stereo: a keyframe pairs with the current image when the baseline is between
+    `min_baseline_ratio` and `max_baseline_ratio` of the height above ground; OpenCV
+    semi-global matching with `num_disparities` (multiple of 16) and `block_size`; the
+    range image keeps depths within `max_depth_m` [m]."""
+
+    min_baseline_ratio: Positive = 0.1
+    max_baseline_ratio: Positive = 0.5
+    num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 128
+    block_size: Annotated[int, Field(ge=1, le=21)] = 5
+    uniqueness: Annotated[int, Field(ge=0, le=100)] = 10
+    max_depth_m: Positive = 60.0
+
+    @model_validator(mode="after")
+    def _ratios(self) -> "StereoConfig":
+        if self.min_baseline_ratio >= self.max_baseline_ratio:
+            raise ValueError(f"min_baseline_ratio ({self.min_baseline_ratio}) must be <"
+                             f" max_baseline_ratio ({self.max_baseline_ratio})")
+        return self
 
 
 # --------------------------------------------------------------------------- map, detector
@@ -277,17 +410,28 @@ class LandingConfig(_Strict):
 
 class FaultConfig(_Strict):
     """A fault injected at `t_s` [s]: `battery_drop` loses `fraction` of the battery
-    capacity at once; `emergency` is the operator's emergency-landing command."""
+    capacity at once; `emergency` is the operator's emergency-landing command. Sensor
+    faults (stereo mode) last `duration_s` [s] (to the end when unset): `image_drop` and
+    `lrf_dropout` lose `fraction` of the images / LRF readings, `imu_gap` loses all IMU
+    samples."""
 
     t_s: NonNegative
-    kind: Literal["battery_drop", "emergency"]
+    kind: Literal["battery_drop", "emergency", "image_drop", "imu_gap", "lrf_dropout"]
     fraction: Annotated[float, Field(gt=0, le=1)] | None = None
+    duration_s: Positive | None = None
 
     @model_validator(mode="after")
     def _fraction(self) -> "FaultConfig":
-        if self.kind == "battery_drop" and self.fraction is None:
-            raise ValueError("kind 'battery_drop' needs 'fraction' (0, 1]")
+        if self.kind in ("battery_drop", "image_drop", "lrf_dropout") and self.fraction is None:
+            raise ValueError(f"kind '{self.kind}' needs 'fraction' (0, 1]")
+        if self.kind == "imu_gap" and self.duration_s is None:
+            raise ValueError("kind 'imu_gap' needs 'duration_s' > 0")
         return self
+
+    def active(self, t_s: float) -> bool:
+        """Whether a sensor fault covers time `t_s` [s]."""
+        end = float("inf") if self.duration_s is None else self.t_s + self.duration_s
+        return self.t_s <= t_s < end
 
 
 
@@ -301,6 +445,13 @@ class Mission(_Strict):
     depth: Literal["simulated", "stereo"] = "simulated"
     camera: CameraConfig = CameraConfig()
     stereo_noise: StereoNoiseConfig = StereoNoiseConfig()
+    render: RenderConfig = RenderConfig()
+    imu: ImuConfig = ImuConfig()
+    lrf: LrfConfig = LrfConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    vio: VioConfig = VioConfig()
+    keyframes: KeyframeConfig = KeyframeConfig()
+    stereo: StereoConfig = StereoConfig()
     map: MapConfig = MapConfig()
     detector: DetectorConfig = DetectorConfig()
     query: QueryConfig = QueryConfig()
@@ -310,12 +461,6 @@ class Mission(_Strict):
     faults: list[FaultConfig] = []
     seed: int = 0
     base_dir: str = Field(default=".", exclude=True)
-
-    @model_validator(mode="after")
-    def _stereo_available(self) -> "Mission":
-        if self.depth == "stereo":
-            raise ValueError("depth 'stereo' is not available yet; use 'simulated'")
-        return self
 
     def resolve(self, relative: str) -> Path:
         """A path from the mission file, resolved against the file's folder."""

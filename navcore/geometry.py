@@ -72,3 +72,17 @@ def project(T_world_camera: np.ndarray, intr: Intrinsics, points_world: np.ndarr
 def ground_footprint(intr: Intrinsics, height_m: float) -> tuple[float, float]:
     """Width and height [m] of a nadir image on flat ground `height_m` below."""
     return intr.width * height_m / intr.f, intr.height * height_m / intr.f
+
+
+# Body frame (IMU): x forward, y left, z up. The camera looks down the body's -z axis with
+# image x along body x: camera (x, y, z) = body (x, -y, -z).
+R_BODY_CAMERA = np.diag([1.0, -1.0, -1.0])
+
+
+def T_world_camera_from_body(R_world_body: np.ndarray, p_world_body: np.ndarray) -> np.ndarray:
+    """(4, 4) camera pose of a body at rotation (3, 3) and position (3,) (camera at the body
+    origin)."""
+    T = np.eye(4)
+    T[:3, :3] = R_world_body @ R_BODY_CAMERA
+    T[:3, 3] = p_world_body
+    return T

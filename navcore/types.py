@@ -90,3 +90,41 @@ class LandingSite:
     def from_dict(cls, d: dict) -> "LandingSite":
         vals = {k: d[k] for k in cls.__dataclass_fields__ if k in d}
         return cls(**{k: (float("nan") if v is None else v) for k, v in vals.items()})
+
+
+@dataclass(frozen=True)
+class ImuBatch:
+    """IMU samples in the body frame (x forward, y left, z up), in time order.
+
+    t_ns : (N,) int64 sample times [ns]
+    accel_mps2 : (N, 3) float64 specific force (acceleration minus gravity) [m/s²]
+    gyro_radps : (N, 3) float64 angular rate [rad/s]
+    """
+
+    t_ns: np.ndarray
+    accel_mps2: np.ndarray
+    gyro_radps: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """What the vehicle delivers at one camera time (stereo mode): the image, the IMU
+    samples since the previous frame, the LRF reading; the truth when simulated.
+
+    image : (H, W) uint8 grayscale, None when the image was dropped
+    imu : samples in (previous frame time, t_ns]; may be empty (IMU gap)
+    lrf_range_m : range along the LRF axis [m], NaN on dropout
+    intrinsics : (width, height, f, cx, cy) [px]
+    truth : true camera pose; truth_depth_m : (H, W) float32 true depth [m] (NaN: none)
+    """
+
+    t_ns: int
+    image: np.ndarray | None
+    imu: ImuBatch
+    lrf_range_m: float
+    intrinsics: tuple[int, int, float, float, float]
+    truth: PoseStamped | None = None
+    truth_depth_m: np.ndarray | None = None

@@ -105,7 +105,6 @@ def test_all_problems_are_listed_at_once():
      "either 'diameter' or 'sfd'"),
     (minimal(**{"terrain.rocks": {"sfd": {"d_min": 0.5, "d_max": 0.2}}}), "terrain.rocks",
      "d_max (0.2) must be >= d_min (0.5)"),
-    (minimal(depth="stereo"), "<root>", "not available yet"),
 ])
 def test_cross_field_rules_name_their_block(data, field, words):
     got = problems(data)
