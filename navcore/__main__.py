@@ -18,7 +18,7 @@ log = logging.getLogger("navcore")
 
 
 def _source(args: argparse.Namespace):
-    """(mission, frames, count, world rocks) of a simulated flight or a recorded log."""
+    """(mission, frames, count, flight) of a simulated flight (flight None: a recorded log)."""
     from navcore import logio
     from navcore.config import Mission
     from navcore.sim.source import SimulatedFlight
@@ -31,7 +31,7 @@ def _source(args: argparse.Namespace):
         raise InvalidInput("mission", None, "give a mission file or --log FILE.mcap")
     mission = load_mission(args.mission)
     flight = SimulatedFlight(mission)
-    return mission, flight.depth_frames(), len(flight.poses), len(flight.world.rocks_xyd)
+    return mission, flight.depth_frames(), len(flight.poses), flight
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -44,7 +44,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from navcore.products import write_products
 
     t0 = time.perf_counter()
-    mission, frames, total, rocks = _source(args)
+    mission, frames, total, flight = _source(args)
+    rocks = None if flight is None else len(flight.world.rocks_xyd)
     setup_s = time.perf_counter() - t0
     pipe = Pipeline(mission)
     recorder = logio.LogWriter(args.record, mission.model_dump_json(), {"source": "cli"}) \
@@ -81,6 +82,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     }
     out = Path(args.out)
     write_products(out, pipe, summary)
+    if flight is not None and flight.chain is not None:
+        from navcore.perception import write_perception
+
+        write_perception(out, flight.chain)
     print(json.dumps({"out": str(out), **{k: summary[k] for k in
                       ("frames", "wall_s", "sites_current", "sites_remembered", "labels")}}))
     return 0

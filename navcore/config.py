@@ -189,9 +189,15 @@ class RenderConfig(_Strict):
     relative contrast `albedo_contrast`, Lambert shading by a sun at `sun_azimuth_deg`
     (0 = +x, 90 = +y) and `sun_elevation_deg`, `ambient` light; optional shot noise (a pixel
     at white collects `full_well_e` electrons) and Gaussian blur `blur_sigma_px` [px].
-    `poor_texture` regions have their albedo contrast scaled by `poor_texture_factor`."""
+    `poor_texture` regions have their albedo contrast scaled by `poor_texture_factor`.
+    Exposure is fixed: intensity = albedo · shading, 1 = white (255); `albedo_mean` is the
+    mean albedo. The albedo holds `texture_octaves` octaves of noise, wavelengths
+    `texture_min_wavelength_m` · 2^k [m], seeded by `texture_seed`."""
 
+    albedo_mean: Annotated[float, Field(gt=0, le=1)] = 0.6
     albedo_contrast: Annotated[float, Field(ge=0, le=1)] = 0.35
+    texture_min_wavelength_m: Positive = 0.02
+    texture_octaves: Annotated[int, Field(ge=1, le=16)] = 11
     sun_azimuth_deg: float = 135.0
     sun_elevation_deg: Annotated[float, Field(gt=0, le=90)] = 40.0
     ambient: Annotated[float, Field(ge=0, le=1)] = 0.25
@@ -240,7 +246,10 @@ class TrackerConfig(_Strict):
     """KLT feature tracker: up to `max_features` corners at least `min_distance_px` apart,
     pyramidal Lucas-Kanade (`window_px`, `pyramid_levels`), forward-backward check
     (`fb_max_px`), RANSAC on the fundamental matrix (`ransac_px`); replenished when fewer
-    than `min_features` survive or a grid cell of the image is empty."""
+    than `min_features` survive or a grid cell of the image is empty. The fundamental
+    matrix is only fitted when at least `min_parallax_fraction` of the tracks leave the
+    best homography (off-plane parallax); otherwise it is degenerate (flat ground, hover,
+    pure rotation) and the homography's inliers are kept."""
 
     max_features: Annotated[int, Field(ge=8, le=2000)] = 150
     min_features: Annotated[int, Field(ge=4, le=2000)] = 100
@@ -251,13 +260,24 @@ class TrackerConfig(_Strict):
     fb_max_px: Positive = 1.0
     ransac_px: Positive = 1.0
     grid: Annotated[int, Field(ge=1, le=16)] = 4
+    min_parallax_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.2
+
+    @model_validator(mode="after")
+    def _counts(self) -> "TrackerConfig":
+        if self.min_features > self.max_features:
+            raise ValueError(f"min_features ({self.min_features}) must be <= max_features"
+                             f" ({self.max_features})")
+        return self
 
 
 class VioConfig(_Strict):
     """Range-VIO (gtsam fixed-lag smoother over IMU, feature and range-facet factors):
     `lag_s` [s] smoothing window, pixel noise `pixel_sigma_px`, LRF facet noise
     `range_sigma_m`; the estimate is `degraded` when fewer than `min_tracks` features are
-    in use or a sensor gap exceeds `max_gap_s`."""
+    in use or a sensor gap exceeds `max_gap_s`. A new landmark starts on the ground plane
+    at the laser point with a range prior of sigma `depth_prior_ratio` x its range; one
+    whose reprojection error exceeds `outlier_px` is dropped. Roll and pitch come from
+    gravity over the first `init_frames` frames (the flight starts with a hover)."""
 
     lag_s: Positive = 2.0
     pixel_sigma_px: Positive = 1.0
@@ -265,6 +285,8 @@ class VioConfig(_Strict):
     min_tracks: Annotated[int, Field(ge=3)] = 15
     max_gap_s: Positive = 0.25
     init_frames: Annotated[int, Field(ge=2, le=50)] = 5
+    depth_prior_ratio: Positive = 0.3
+    outlier_px: Positive = 3.0
 
 
 class KeyframeConfig(_Strict):
@@ -272,7 +294,11 @@ class KeyframeConfig(_Strict):
     last keyframe, for a fronto-parallel plane at the LRF distance, falls below
     `max_overlap` (and never below `min_overlap`), with at least `min_tracked` features
     tracked in all keyframes of the window and the current image; `buffer` keyframes
-    kept; bundle adjustment over the last `window` keyframes and the current image."""
+    kept; bundle adjustment over the last `window` keyframes and the current image, with
+    `max_iterations`; its landmarks drop observations reprojecting over `max_reproj_px`
+    [px] and points seen under less than `min_parallax_deg` of parallax; each finite LRF
+    range fixes the scale through the landmarks around the image centre with `lrf_sigma_m`
+    [m] (sensor noise and the facet's misfit of the terrain)."""
 
     min_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.4
     max_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.9
@@ -280,6 +306,9 @@ class KeyframeConfig(_Strict):
     buffer: Annotated[int, Field(ge=2, le=100)] = 10
     window: Annotated[int, Field(ge=2, le=20)] = 4
     max_iterations: Annotated[int, Field(ge=1, le=100)] = 10
+    max_reproj_px: Positive = 15.0
+    min_parallax_deg: NonNegative = 1.0
+    lrf_sigma_m: Positive = 0.05
 
     @model_validator(mode="after")
     def _order(self) -> "KeyframeConfig":
@@ -293,12 +322,14 @@ class KeyframeConfig(_Strict):
 
 class StereoConfig(_Strict):
     """Dense stereo: a keyframe pairs with the current image when the baseline is between
-    `min_baseline_ratio` and `max_baseline_ratio` of the height above ground; OpenCV
-    semi-global matching with `num_disparities` (multiple of 16) and `block_size`; the
-    range image keeps depths within `max_depth_m` [m]."""
+    `min_baseline_ratio` and `max_baseline_ratio` of the height above ground and at most
+    `max_baseline_tilt_deg` out of the current image plane (a climb or descent cannot be
+    rectified); OpenCV semi-global matching with `num_disparities` (multiple of 16) and
+    `block_size`; the range image keeps depths within `max_depth_m` [m]."""
 
     min_baseline_ratio: Positive = 0.1
     max_baseline_ratio: Positive = 0.5
+    max_baseline_tilt_deg: Annotated[float, Field(gt=0, lt=90)] = 30.0
     num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 128
     block_size: Annotated[int, Field(ge=1, le=21)] = 5
     uniqueness: Annotated[int, Field(ge=0, le=100)] = 10

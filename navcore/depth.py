@@ -43,17 +43,21 @@ def range_image_from_depth(depth_m: np.ndarray, pose: PoseStamped, intr: Intrins
 
 
 def to_depth_frame(depth_m: np.ndarray, pose: PoseStamped, intr: Intrinsics,
-                   truth: PoseStamped | None = None) -> DepthFrame:
+                   truth: PoseStamped | None = None,
+                   baseline_m: float | None = None) -> DepthFrame:
     """Quantise depth [m] (NaN: none) to uint16 millimetres."""
     valid = np.isfinite(depth_m) & (depth_m > 0) & (depth_m < MAX_DEPTH_M)
     mm = np.zeros(depth_m.shape, np.uint16)
     mm[valid] = np.rint(depth_m[valid] * 1000.0).astype(np.uint16)
     return DepthFrame(pose.t_ns, pose, mm, (intr.width, intr.height, intr.f, intr.cx, intr.cy),
-                      truth)
+                      truth, baseline_m)
 
 
 def range_image(frame: DepthFrame, noise: StereoNoiseConfig) -> RangeImage:
-    """The range image of a depth frame."""
+    """The range image of a depth frame; its variance uses the frame's own baseline when
+    it carries one (stereo depth), else `noise.baseline`."""
+    if frame.baseline_m is not None:
+        noise = noise.model_copy(update={"baseline": frame.baseline_m})
     depth = frame.depth_mm.astype(np.float32) * np.float32(1e-3)
     depth[frame.depth_mm == 0] = np.nan
     return range_image_from_depth(depth, frame.pose, Intrinsics(*frame.intrinsics), noise)

@@ -37,7 +37,8 @@ def encode_depth_frame(frame: DepthFrame) -> bytes:
     header = {"type": "depth", "v": 1, "t_ns": int(frame.t_ns),
               "T_world_camera": frame.pose.T_world_camera.reshape(-1).tolist(),
               "truth": frame.truth.T_world_camera.reshape(-1).tolist() if frame.truth else None,
-              "intrinsics": list(frame.intrinsics), "rows": rows, "cols": cols, "dtype": "uint16"}
+              "intrinsics": list(frame.intrinsics), "baseline_m": frame.baseline_m,
+              "rows": rows, "cols": cols, "dtype": "uint16"}
     return pack(header, frame.depth_mm.astype("<u2").tobytes())
 
 
@@ -62,5 +63,9 @@ def decode_depth_frame(message: bytes) -> DepthFrame:
     t_ns = int(header["t_ns"])
     truth = _pose(t_ns, header["truth"]) if header.get("truth") else None
     depth = np.frombuffer(payload, dtype="<u2").reshape(rows, cols).astype(np.uint16)
+    baseline = header.get("baseline_m")
+    if baseline is not None and not (isinstance(baseline, (int, float)) and baseline > 0):
+        raise ValueError(f"baseline_m: expected a positive number or null (got {baseline!r})")
     return DepthFrame(t_ns, _pose(t_ns, header["T_world_camera"]), depth,
-                      (int(intr[0]), int(intr[1]), float(intr[2]), float(intr[3]), float(intr[4])), truth)
+                      (int(intr[0]), int(intr[1]), float(intr[2]), float(intr[3]), float(intr[4])),
+                      truth, None if baseline is None else float(baseline))

@@ -381,15 +381,17 @@ def encode_raw_depth(t_ns: int, depth_mm: np.ndarray) -> dict:
             "data": _b64(depth_mm, "<u2")}
 
 
-def encode_calibration(t_ns: int, intrinsics: tuple) -> dict:
-    """foxglove.CameraCalibration of (width, height, f, cx, cy): plumb_bob, no distortion."""
+def encode_calibration(t_ns: int, intrinsics: tuple, baseline_m: float | None = None) -> dict:
+    """foxglove.CameraCalibration of (width, height, f, cx, cy): plumb_bob, no distortion;
+    a stereo baseline B goes into P[3] = -f·B as for the second camera of a stereo pair."""
     width, height, f, cx, cy = intrinsics
     f, cx, cy = float(f), float(cx), float(cy)
+    tx = 0.0 if baseline_m is None else -f * float(baseline_m)
     return {"timestamp": _stamp(t_ns), "frame_id": FRAME_CAMERA, "width": int(width),
             "height": int(height), "distortion_model": "plumb_bob", "D": [0.0] * 5,
             "K": [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
             "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            "P": [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0]}
+            "P": [f, 0.0, cx, tx, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0]}
 
 
 def encode_grid(t_ns: int, values: np.ndarray, name: str, origin: tuple[float, float],
@@ -461,10 +463,12 @@ def decode_raw_depth(msg: dict) -> np.ndarray:
     return np.ascontiguousarray(rows).view("<u2").astype(np.uint16)
 
 
-def decode_calibration(msg: dict) -> tuple[int, int, float, float, float]:
-    """(width, height, f, cx, cy) of a CameraCalibration (f = K[0, 0])."""
-    K = msg["K"]
-    return int(msg["width"]), int(msg["height"]), float(K[0]), float(K[2]), float(K[5])
+def decode_calibration(msg: dict) -> tuple[tuple[int, int, float, float, float], float | None]:
+    """(width, height, f, cx, cy) of a CameraCalibration (f = K[0, 0]) and its stereo
+    baseline [m] (None when P[3] is 0)."""
+    K, P = msg["K"], msg.get("P") or [0.0] * 12
+    intr = int(msg["width"]), int(msg["height"]), float(K[0]), float(K[2]), float(K[5])
+    return intr, (-float(P[3]) / intr[2] if P[3] else None)
 
 
 _NATIVE = {"u1": np.uint8, "<f4": np.float32, "<f8": np.float64}
@@ -575,10 +579,10 @@ class LogWriter:
         depth = _check_depth(frame)
         pose = _check_pose("frame.pose", frame.pose)
         truth = None if frame.truth is None else _check_pose("frame.truth", frame.truth)
-        intr = tuple(frame.intrinsics)
+        intr = (*frame.intrinsics, frame.baseline_m)
         # everything is checked: a frame is written whole or not at all
         if self._last_intrinsics != intr:
-            self._add(TOPIC_CALIBRATION, t, encode_calibration(t, intr))
+            self._add(TOPIC_CALIBRATION, t, encode_calibration(t, intr[:5], frame.baseline_m))
             self._last_intrinsics = intr
         if truth is not None:
             self._add(TOPIC_POSE_TRUTH, t, encode_pose_in_frame(truth))
@@ -973,7 +977,8 @@ def _frame(path, t: int, group: dict, cal_times: list[int], cals: list[tuple]) -
             truth = PoseStamped(_t_of(tr["timestamp"]), decode_pose(tr))
     except (KeyError, TypeError, ValueError) as err:
         raise LogError(path, f"malformed frame at {t} ns ({type(err).__name__}: {err})") from None
-    return DepthFrame(t_ns=t, pose=pose, depth_mm=depth, intrinsics=cals[i], truth=truth)
+    return DepthFrame(t_ns=t, pose=pose, depth_mm=depth, intrinsics=cals[i][0], truth=truth,
+                      baseline_m=cals[i][1])
 
 
 def iter_events(path: str | os.PathLike, allow_truncated: bool = False) -> Iterator[LoggedEvent]:

@@ -50,6 +50,8 @@ class DepthFrame:
     depth_mm : (H, W) uint16 depth along the optical axis [mm], 0 where no depth
     intrinsics : (width, height, f, cx, cy) [px]
     truth : the true camera pose when simulated
+    baseline_m : the stereo baseline the depth came from [m]; None: the mission's
+        `stereo_noise.baseline` (simulated depth)
     """
 
     t_ns: int
@@ -57,6 +59,7 @@ class DepthFrame:
     depth_mm: np.ndarray
     intrinsics: tuple[int, int, float, float, float]
     truth: PoseStamped | None = None
+    baseline_m: float | None = None
 
 
 @dataclass

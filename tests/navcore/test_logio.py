@@ -325,6 +325,31 @@ def test_calibration_written_once_per_change(tmp_path, mission):
     assert [f.intrinsics for f in seek] == [intr2, intr2, INTR, INTR]
 
 
+def test_stereo_baseline_round_trips_through_the_calibration(tmp_path, mission):
+    """Stereo depth carries its own baseline (P[3] = -f·B); simulated depth has none."""
+    from dataclasses import replace
+
+    from navcore.depth import range_image
+
+    frames = make_frames(3)
+    frames = [replace(frames[0], baseline_m=1.75), replace(frames[1], baseline_m=2.5), frames[2]]
+    path = tmp_path / "stereo.mcap"
+    with LogWriter(path, mission.model_dump_json()) as w:
+        for fr in frames:
+            w.write_frame(fr)
+    got = list(logio.iter_frames(path))
+    assert got[0].baseline_m == pytest.approx(1.75, rel=1e-12)
+    assert got[1].baseline_m == pytest.approx(2.5, rel=1e-12)
+    assert got[2].baseline_m is None
+    noise = mission.stereo_noise
+    var_stereo = range_image(got[0], noise).height_var_m2
+    var_default = range_image(replace(got[0], baseline_m=None), noise).height_var_m2
+    ok = np.isfinite(var_stereo)
+    # sigma_z ∝ 1 / B, so the variance scales with (B_default / B)²
+    np.testing.assert_allclose(var_stereo[ok], var_default[ok] * (noise.baseline / 1.75) ** 2,
+                               rtol=1e-5)
+
+
 # --------------------------------------------------------------------------- crash safety
 def test_crash_leaves_log_readable_up_to_last_chunk(tmp_path, mission):
     path, copy = tmp_path / "live.mcap", tmp_path / "crashed.mcap"

@@ -1,0 +1,1 @@
+"""State estimation front end and back end: KLT tracker, range-VIO, keyframes, bundle adjustment."""
