@@ -24,7 +24,10 @@ from navcore.types import PoseStamped
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeat", type=int, default=10, help="timed repetitions per figure")
-    p.add_argument("--only", choices=["range", "fusion", "detect"], help="one group only")
+    p.add_argument("--only", choices=["range", "fusion", "detect", "render", "vision"],
+                   help="one group only")
+    p.add_argument("--mission", help="vision: stereo mission (default stereo_rockfield.yaml)")
+    p.add_argument("--frames", type=int, default=120, help="vision: sensor frames to process")
 
 
 def _emit(name: str, value: float, unit: str, **extra) -> None:
@@ -150,4 +153,8 @@ def main(args: argparse.Namespace) -> int:
         bench_fusion(args.repeat, sensor)
     if args.only in (None, "detect"):
         bench_detect(args.repeat)
+    if args.only in (None, "render", "vision"):
+        from navcore import bench_vision
+
+        bench_vision.main(args)
     return 0

@@ -276,7 +276,10 @@ class VioConfig(_Strict):
     `range_sigma_m`; the estimate is `degraded` when fewer than `min_tracks` features are
     in use or a sensor gap exceeds `max_gap_s`. A new landmark starts on the ground plane
     at the laser point with a range prior of sigma `depth_prior_ratio` x its range; one
-    whose reprojection error exceeds `outlier_px` is dropped. Roll and pitch come from
+    whose reprojection error exceeds `outlier_px` is dropped; at most `max_landmarks`
+    features are used per frame (new ones where the image has fewest). The facet's range
+    sigma grows by `facet_curvature_per_m` x reach² (reach: farthest facet corner from the
+    laser spot [m]), the miss of a plane on a curved terrain. Roll and pitch come from
     gravity over the first `init_frames` frames (the flight starts with a hover)."""
 
     lag_s: Positive = 2.0
@@ -287,6 +290,8 @@ class VioConfig(_Strict):
     init_frames: Annotated[int, Field(ge=2, le=50)] = 5
     depth_prior_ratio: Positive = 0.3
     outlier_px: Positive = 3.0
+    max_landmarks: Annotated[int, Field(ge=3)] = 80
+    facet_curvature_per_m: NonNegative = 0.1
 
 
 class KeyframeConfig(_Strict):
@@ -330,7 +335,7 @@ class StereoConfig(_Strict):
     min_baseline_ratio: Positive = 0.1
     max_baseline_ratio: Positive = 0.5
     max_baseline_tilt_deg: Annotated[float, Field(gt=0, lt=90)] = 30.0
-    num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 128
+    num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 64
     block_size: Annotated[int, Field(ge=1, le=21)] = 5
     uniqueness: Annotated[int, Field(ge=0, le=100)] = 10
     max_depth_m: Positive = 60.0
@@ -492,6 +497,18 @@ class Mission(_Strict):
     faults: list[FaultConfig] = []
     seed: int = 0
     base_dir: str = Field(default=".", exclude=True)
+
+    @model_validator(mode="after")
+    def _stereo_initialises(self) -> "Mission":
+        """The VIO levels itself from gravity during its first frames: the vehicle must be
+        still then, so a stereo flight starts with a hover at least that long."""
+        needed = self.vio.init_frames / self.flight.frame_rate
+        if self.depth == "stereo" and self.flight.hover_s < needed:
+            raise ValueError(
+                f"flight.hover_s ({self.flight.hover_s:g} s) must be >= vio.init_frames /"
+                f" flight.frame_rate = {needed:g} s in stereo mode (the VIO levels itself"
+                " from gravity while hovering)")
+        return self
 
     def resolve(self, relative: str) -> Path:
         """A path from the mission file, resolved against the file's folder."""

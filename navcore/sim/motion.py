@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 MIN_TURN_S = 1.0       # shortest turn phase [s]
 MIN_LEG_M = 1e-3       # consecutive waypoints closer than this are merged [m]
 HEIGHT_SAMPLE_M = 0.25  # spacing of the height samples the spline interpolates [m]
+FOLLOW_HORIZON_S = 1.5  # terrain following smooths the height over this much flight [s]
 
 
 class Ground(Protocol):
@@ -65,6 +66,16 @@ def _ramp(tau: np.ndarray, T: float | np.ndarray, A: float) -> tuple[np.ndarray,
     a = 0.5 * A * (1 - np.cos(w * tau))
     j = 0.5 * A * w * np.sin(w * tau)
     return s, v, a, j
+
+
+def _smooth_profile(z: np.ndarray, s: np.ndarray, sigma_samples: float) -> np.ndarray:
+    """(N,) heights z over progress s, Gaussian-smoothed by `sigma_samples`, with a linear
+    correction that keeps both end values exact."""
+    from scipy.ndimage import gaussian_filter1d
+
+    smooth = gaussian_filter1d(z, sigma_samples, mode="nearest")
+    w = (s - s[0]) / max(s[-1] - s[0], 1e-12)
+    return smooth + (1 - w) * (z[0] - smooth[0]) + w * (z[-1] - smooth[-1])
 
 
 def _wrap(angle: float) -> float:
@@ -154,14 +165,20 @@ class Trajectory:
 
     def _fit_height(self) -> None:
         """Per leg, a quintic spline over the leg progress s [m] of terrain below + h (the
-        vehicle stops at the waypoints, so its height is smooth in time across them)."""
+        vehicle stops at the waypoints, so its height is smooth in time across them).
+        The profile is smoothed along the leg over `FOLLOW_HORIZON_S` of flight at the
+        leg's peak speed, so that terrain following never asks for a vertical acceleration
+        near gravity (which would tip a multirotor over); its ends keep the exact heights."""
         x, y, h = self.waypoints[0]
         self._z_const = float(self._follower.ground(np.array([x]), np.array([y]))[0] + h)
         self._z = []
-        for start, delta, length in zip(self.waypoints, self._delta, self._length):
+        for start, delta, length, v in zip(self.waypoints, self._delta, self._length,
+                                           self._legs[3]):
             s = np.linspace(0.0, length, max(int(np.ceil(length / HEIGHT_SAMPLE_M)), 5) + 1)
             x, y, h = (start + (s / length)[:, None] * delta).T
-            spline = make_interp_spline(s, self._follower.ground(x, y) + h, k=5)
+            z = _smooth_profile(self._follower.ground(x, y) + h, s,
+                                max(1.0, FOLLOW_HORIZON_S * v) / (s[1] - s[0]))
+            spline = make_interp_spline(s, z, k=5)
             self._z.append([spline] + [spline.derivative(n) for n in (1, 2, 3)])
 
     # ----------------------------------------------------------------- evaluation

@@ -1,4 +1,6 @@
-"""A simulated flight as a stream of range images (the `depth: simulated` source)."""
+"""A simulated flight as a stream of depth frames: cast from the terrain with the paper's
+disparity noise (`depth: simulated`) or produced by the stereo chain from rendered images,
+IMU and LRF (`depth: stereo`, see navcore.vision)."""
 
 from __future__ import annotations
 
@@ -28,14 +30,33 @@ class SimulatedFlight:
         rng = np.random.default_rng(mission.seed)
         self.sensor = SimulatedRangeSensor(self.caster, self.intrinsics, mission.stereo_noise, rng)
         self.waypoints = plan_waypoints(mission.flight)
-        self.poses: list[PoseStamped] = sample_trajectory(
-            self.waypoints, mission.flight.speed, mission.flight.frame_rate,
-            TerrainFollower(self.world.dem))
+        self.chain = None  # the stereo chain of the last `depth_frames` pass (stereo mode)
+        if mission.depth == "stereo":
+            from navcore.sim.visual import VisualFlight
+
+            self.visual = VisualFlight(mission, self.world)
+            self.poses = [self.visual.trajectory.pose(int(t)) for t in self.visual.times_ns]
+        else:
+            self.poses: list[PoseStamped] = sample_trajectory(
+                self.waypoints, mission.flight.speed, mission.flight.frame_rate,
+                TerrainFollower(self.world.dem))
 
     def depth_frames(self) -> Iterator[DepthFrame]:
         """One depth frame (uint16 mm, as logs carry it) per pose, in time order."""
+        if self.mission.depth == "stereo":
+            yield from self._stereo_frames()
+            return
         for pose in self.poses:
             yield self.sensor.measure_frame(pose)
+
+    def _stereo_frames(self) -> Iterator[DepthFrame]:
+        from navcore.vision import StereoDepthChain
+
+        T0, v0 = self.visual.initial_state()
+        self.chain = StereoDepthChain(self.mission, self.intrinsics,
+                                      int(self.visual.times_ns[0]), T0, v0)
+        for frame in self.visual.frames():
+            yield self.chain.process(frame)
 
     def frames(self) -> Iterator[RangeImage]:
         """One range image per pose, in time order, from the quantised depth frames, so a

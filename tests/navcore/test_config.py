@@ -97,6 +97,12 @@ def test_all_problems_are_listed_at_once():
 @pytest.mark.parametrize("data, field, words", [
     (minimal(**{"map.size": 100, "map.layers": 4}), "map", "multiple of 2**(layers-1) = 8"),
     (minimal(**{"detector.keep_out_radius": 0.9}), "detector", "keep_out_radius (0.9)"),
+    (minimal(depth="stereo"), "<root>", "flight.hover_s (0 s) must be >= vio.init_frames"),
+    (minimal(**{"faults": [{"t_s": 1.0, "kind": "imu_gap"}]}), "faults.0", "needs 'duration_s'"),
+    (minimal(**{"faults": [{"t_s": 1.0, "kind": "image_drop"}]}), "faults.0", "needs 'fraction'"),
+    (minimal(**{"lrf": {"axis_body": [0.0, 0.0, -2.0]}}), "lrf", "unit vector"),
+    (minimal(**{"keyframes": {"min_overlap": 0.9, "max_overlap": 0.5}}), "keyframes",
+     "min_overlap (0.9) must be < max_overlap"),
     (minimal(**{"terrain.dem": "x.npy"}), "terrain", "not both"),
     (minimal(**{"terrain.size": [0.0, 5.0]}), "terrain", "size must be positive"),
     (minimal(**{"flight.pattern": {"kind": "line", "center": [0, 0], "length": 3}}), "flight",

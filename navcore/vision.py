@@ -1,0 +1,167 @@
+"""The stereo depth chain (paper Section 4) turning sensor frames into depth frames:
+KLT tracker -> range-VIO -> keyframe buffer + windowed bundle adjustment -> stereo pair
+selection -> rectification + semi-global matching -> range image.
+
+A frame whose estimate is not nominal, or that has no image or no stereo partner, gives a
+depth frame without depth (all zeros): the pose still moves, nothing enters the map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from navcore.config import Mission
+from navcore.depth import to_depth_frame
+from navcore.estimator.keyframes import Keyframe, KeyframeBuffer
+from navcore.estimator.refine import refine_window
+from navcore.estimator.tracker import FeatureTracker
+from navcore.estimator.vio import RangeVio
+from navcore.geometry import Intrinsics
+from navcore.stereo import StereoMatcher, select_pair
+from navcore.timing import StageTimer
+from navcore.types import DepthFrame, PoseStamped, RangeImage, SensorFrame
+
+
+@dataclass
+class FrameReport:
+    """What the chain did with one frame (NaN where it does not apply)."""
+
+    t_ns: int
+    health: str
+    n_tracks: int
+    keyframe: bool
+    baseline_m: float = math.nan
+    valid_fraction: float = math.nan      # of the pair's true overlap
+    depth_error_rel: float = math.nan     # median |z - z_true| / z_true
+    ba_rms_before_px: float = math.nan
+    ba_rms_after_px: float = math.nan
+
+
+def depth_along_axis(image: RangeImage) -> np.ndarray:
+    """(H, W) float32 depth [m] along the camera's optical axis (NaN: none)."""
+    T = image.pose.T_world_camera
+    return ((image.points_world - T[:3, 3].astype(np.float32)) @ T[:3, 2].astype(np.float32))
+
+
+class StereoDepthChain:
+    """One mission's tracker, VIO, keyframes and matcher; `process` one frame at a time."""
+
+    def __init__(self, mission: Mission, intr: Intrinsics, t0_ns: int,
+                 T_world_body0: np.ndarray, velocity0_world: np.ndarray):
+        self.mission = mission
+        self.intr = intr
+        self.tracker = FeatureTracker(mission.tracker, intr)
+        self.vio = RangeVio(mission.vio, mission.imu, mission.lrf, intr)
+        self.vio.start(t0_ns, T_world_body0, velocity0_world)
+        self._t0_ns = t0_ns
+        self.keyframes = KeyframeBuffer(mission.keyframes, intr)
+        self.matcher = StereoMatcher(mission.stereo, intr, mission.stereo_noise)
+        self.timer = StageTimer()
+        self.reports: list[FrameReport] = []
+        self.estimates: list[PoseStamped] = []   # VIO camera poses (navigation)
+        self.truths: list[PoseStamped] = []
+        self.health: list[str] = []
+        self._height_m = math.nan
+
+    def process(self, frame: SensorFrame) -> DepthFrame:
+        """The depth frame of one sensor frame, posed by the refined estimate."""
+        with self.timer.stage("track"):
+            tracks = self.tracker.track(frame.t_ns, frame.image)
+        if frame.t_ns == self._t0_ns:  # the take-off frame: the state the VIO started from
+            est = self.vio.estimate
+        else:
+            with self.timer.stage("vio"):
+                est = self.vio.update(frame.t_ns, frame.imu,
+                                      None if frame.image is None else tracks, frame.lrf_range_m)
+        if math.isfinite(frame.lrf_range_m):
+            self._height_m = frame.lrf_range_m
+        pose = PoseStamped(frame.t_ns, est.T_world_camera)
+        self.estimates.append(pose)
+        report = FrameReport(frame.t_ns, est.health, len(tracks.ids), False)
+        depth = None
+        if est.health == "nominal" and frame.image is not None:
+            pose, depth = self._stereo(frame, pose, tracks, report)
+        self.reports.append(report)
+        self.health.append(est.health)
+        if frame.truth is not None:
+            self.truths.append(frame.truth)
+        baseline = report.baseline_m if math.isfinite(report.baseline_m) else None
+        return self._depth_frame(frame, pose, depth, baseline)
+
+    def _stereo(self, frame: SensorFrame, pose: PoseStamped, tracks, report: FrameReport):
+        """Refine the pose with the keyframe window, pair with a keyframe and match."""
+        current = Keyframe(frame.t_ns, frame.image, pose, tracks.ids, tracks.uv,
+                           frame.lrf_range_m)
+        window = self.keyframes.window(current)
+        if window:
+            with self.timer.stage("refine"):
+                ba = refine_window(window, current, self.intr, self.mission.keyframes,
+                                   self.mission.vio.pixel_sigma_px)
+            if ba.ok:
+                self.keyframes.update_poses(ba.poses[:-1])
+                pose = current.pose = ba.poses[-1]
+                report.ba_rms_before_px, report.ba_rms_after_px = ba.rms_px_before, ba.rms_px_after
+        depth = None
+        kfs = self.keyframes.keyframes
+        idx = select_pair([k.pose for k in kfs], pose, self._height_m, self.mission.stereo) \
+            if kfs and math.isfinite(self._height_m) else None
+        if idx is not None:
+            ref = kfs[idx]
+            with self.timer.stage("stereo"):
+                image = self.matcher.range_image(frame.image, pose, ref.image, ref.pose)
+                depth = depth_along_axis(image)
+            report.baseline_m = float(np.linalg.norm(pose.position - ref.pose.position))
+            self._score(frame, ref, depth, report)
+        report.keyframe = self.keyframes.consider(current)
+        return pose, depth
+
+    def _score(self, frame: SensorFrame, ref: Keyframe, depth: np.ndarray,
+               report: FrameReport) -> None:
+        """Valid fraction of the true overlap and median relative depth error."""
+        truth = frame.truth_depth_m
+        if truth is None or frame.truth is None:
+            return
+        overlap = true_overlap(frame.truth, truth, self._truth_of(ref.t_ns), self.intr)
+        valid = np.isfinite(depth) & overlap
+        report.valid_fraction = float(valid.sum() / max(overlap.sum(), 1))
+        if valid.any():
+            err = np.abs(depth[valid] - truth[valid]) / truth[valid]
+            report.depth_error_rel = float(np.median(err))
+
+    def _truth_of(self, t_ns: int) -> PoseStamped:
+        return next(p for p in reversed(self.truths) if p.t_ns == t_ns)
+
+    def _depth_frame(self, frame: SensorFrame, pose: PoseStamped, depth: np.ndarray | None,
+                     baseline_m: float | None) -> DepthFrame:
+        shape = (self.intr.height, self.intr.width)
+        d = np.full(shape, np.nan, np.float32) if depth is None else depth
+        return to_depth_frame(d, pose, self.intr, truth=frame.truth, baseline_m=baseline_m)
+
+    def summary(self) -> dict:
+        """perception.json: drift, attitude error, depth error, valid fraction, BA residuals
+        and per-stage timings."""
+        from navcore.perception import perception_summary
+
+        return perception_summary(self)
+
+
+def true_overlap(truth_cur: PoseStamped, depth_true: np.ndarray, truth_ref: PoseStamped,
+                 intr: Intrinsics) -> np.ndarray:
+    """(H, W) bool: current pixels whose true terrain point the reference camera sees."""
+    from navcore.geometry import pixel_rays, project
+
+    rays = pixel_rays(intr) @ truth_cur.T_world_camera[:3, :3].T
+    pts = truth_cur.position + depth_true[..., None] * rays
+    uvz = project(truth_ref.T_world_camera, intr, pts.reshape(-1, 3)).reshape(*depth_true.shape, 3)
+    u, v, z = uvz[..., 0], uvz[..., 1], uvz[..., 2]
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(depth_true) & (z > 0) & (u >= 0) & (u <= intr.width - 1) \
+            & (v >= 0) & (v <= intr.height - 1)
+
+
+def report_dict(r: FrameReport) -> dict:
+    return {k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else
+                (None if isinstance(v, float) else v)) for k, v in asdict(r).items()}
