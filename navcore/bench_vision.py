@@ -5,6 +5,7 @@ second and the ratio of the whole chain to bare semi-global matching on the same
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 
@@ -17,19 +18,6 @@ from navcore.config import Mission, load_mission
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 
-class CpuStages:
-    """CPU time [ms] per stage (time.process_time: one core, insensitive to other load)."""
-
-    def __init__(self):
-        self.ms: dict[str, float] = {}
-
-    def run(self, name: str, fn, *args):
-        t0 = time.process_time()
-        out = fn(*args)
-        self.ms[name] = self.ms.get(name, 0.0) + (time.process_time() - t0) * 1e3
-        return out
-
-
 def bench_render(repeat: int) -> None:
     """CPU ms per rendered VGA frame (ray cast + texture + shading)."""
     from navcore.sim.render import bench_render as run
@@ -39,60 +27,58 @@ def bench_render(repeat: int) -> None:
         _emit(f"render_{key}", value, "ms/frame")
 
 
-def _instrument(chain, stages: CpuStages) -> list[float]:
-    """Wrap the chain's stages so each call's CPU time lands in `stages`; returns the list
-    that collects the bare SGM CPU time of every matched pair [ms]."""
-    sgm_ms: list[float] = []
-    for obj, attr, name in ((chain.tracker, "track", "track"), (chain.vio, "update", "vio"),
-                            (chain.matcher, "range_image", "stereo")):
-        fn = getattr(obj, attr)
-        setattr(obj, attr, lambda *a, _fn=fn, _n=name: stages.run(_n, _fn, *a))
-    fine = chain.matcher._fine
+class TimedSgm:
+    """The matcher's fine semi-global matcher, timing every `compute` [ms, CPU]: the bare
+    SGM cost of the same rectified pairs."""
 
-    class TimedSgm:
-        def compute(self, left, right):
-            t0 = time.process_time()
-            out = fine.compute(left, right)
-            sgm_ms.append((time.process_time() - t0) * 1e3)
-            return out
+    def __init__(self, sgbm):
+        self._sgbm = sgbm
+        self.ms: list[float] = []
 
-        def __getattr__(self, name):
-            return getattr(fine, name)
+    def compute(self, left, right):
+        t0 = time.process_time()
+        out = self._sgbm.compute(left, right)
+        self.ms.append((time.process_time() - t0) * 1e3)
+        return out
 
-    chain.matcher._fine = TimedSgm()
-    return sgm_ms
+    def __getattr__(self, name):
+        return getattr(self._sgbm, name)
 
 
 def bench_chain(mission: Mission, max_frames: int) -> dict:
-    """The whole chain on the first `max_frames` sensor frames (rendered beforehand)."""
+    """The whole chain on the first `max_frames` sensor frames (rendered beforehand, so
+    the simulator's cost is not counted); CPU time per stage."""
     from navcore.depth import range_image
     from navcore.pipeline import Pipeline
     from navcore.sim.source import SimulatedFlight
+    from navcore.timing import StageTimer
     from navcore.vision import StereoDepthChain
 
     flight = SimulatedFlight(mission)
-    frames = []
-    for frame in flight.visual.frames():
-        frames.append(frame)
-        if len(frames) >= max_frames:
-            break
+    frames = list(itertools.islice(flight.visual.frames(), max_frames))
     T0, v0 = flight.visual.initial_state()
     chain = StereoDepthChain(mission, flight.intrinsics, int(flight.visual.times_ns[0]), T0, v0)
     pipe = Pipeline(mission)
-    stages = CpuStages()
-    sgm_ms = _instrument(chain, stages)
+    chain.timer = pipe.timer = timer = StageTimer(clock=time.process_time)
+    sgm = chain.matcher._fine = TimedSgm(chain.matcher._fine)
     t0 = time.process_time()
     for frame in frames:
         depth = chain.process(frame)
-        stages.run("map+detect", pipe.feed, range_image(depth, mission.stereo_noise))
-    total_ms = (time.process_time() - t0) * 1e3
-    stages.ms["refine+select+score"] = total_ms - sum(stages.ms.values())
+        with timer.stage("range_image"):
+            image = range_image(depth, mission.stereo_noise)
+        pipe.feed(image)
+    # the truth scores are evaluation, not pipeline: their time is reported, not counted
+    summary = timer.summary()
+    total_ms = (time.process_time() - t0) * 1e3 - summary.get("score", {}).get("total_ms", 0.0)
     n = len(frames)
-    sgm_total = float(np.sum(sgm_ms))
-    return {"mission": mission.name, "frames": n, "stereo_pairs": len(sgm_ms),
+    stages = {k: round(v["total_ms"] / n, 3) for k, v in summary.items() if k != "score"}
+    sgm_total = float(np.sum(sgm.ms))
+    return {"mission": mission.name, "frames": n, "stereo_pairs": len(sgm.ms),
             "frames_per_s": n / (total_ms / 1e3), "total_ms_per_frame": total_ms / n,
-            "stage_ms_per_frame": {k: round(v / n, 3) for k, v in stages.ms.items()},
-            "sgm_ms_per_pair": sgm_total / max(len(sgm_ms), 1),
+            "stage_ms_per_frame": stages,
+            "evaluation_ms_per_frame": round(summary.get("score", {}).get("total_ms", 0.0) / n, 3),
+            "untimed_ms_per_frame": round(total_ms / n - sum(stages.values()), 3),
+            "sgm_ms_per_pair": sgm_total / max(len(sgm.ms), 1),
             "chain_over_sgm": total_ms / sgm_total if sgm_total else None,
             "perception": chain.summary()}
 
@@ -105,11 +91,14 @@ def bench_vision(repeat: int, mission_path: Path | None = None, frames: int = 12
     _emit("stereo_chain_frames_per_s", r["frames_per_s"], "frames/s", mission=r["mission"],
           frames=r["frames"], stereo_pairs=r["stereo_pairs"])
     _emit("stereo_chain_ms_per_frame", r["total_ms_per_frame"], "ms/frame",
-          stages=r["stage_ms_per_frame"])
+          stages=r["stage_ms_per_frame"], untimed=r["untimed_ms_per_frame"],
+          not_counted_truth_scoring=r["evaluation_ms_per_frame"])
     _emit("sgm_ms_per_pair", r["sgm_ms_per_pair"], "ms/pair")
     _emit("chain_over_bare_sgm", r["chain_over_sgm"] or float("nan"), "ratio")
     _emit("stereo_depth_error_median", (p["depth_error_rel"] or {}).get("median", float("nan")),
           "fraction of range", valid_fraction=p["valid_fraction_of_overlap"])
+    _emit("pair_disparity_error_px", (p["pair_disparity_error_px"]["refined"] or {}).get(
+        "median", float("nan")), "px", vio_only=p["pair_disparity_error_px"]["vio"])
     _emit("vio_drift", p["trajectory"].get("drift_pct_of_distance") or float("nan"),
           "% of distance", **{k: p["trajectory"][k] for k in ("distance_m", "roll_pitch_error_deg")})
 

@@ -335,7 +335,7 @@ class StereoConfig(_Strict):
     min_baseline_ratio: Positive = 0.1
     max_baseline_ratio: Positive = 0.5
     max_baseline_tilt_deg: Annotated[float, Field(gt=0, lt=90)] = 30.0
-    num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 64
+    num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 96
     block_size: Annotated[int, Field(ge=1, le=21)] = 5
     uniqueness: Annotated[int, Field(ge=0, le=100)] = 10
     max_depth_m: Positive = 60.0

@@ -96,6 +96,8 @@ def perception_summary(chain) -> dict:
         "baseline_m": _stat([r.baseline_m for r in reports]),
         "ba_rms_px": {"before": _stat([r.ba_rms_before_px for r in reports]),
                       "after": _stat([r.ba_rms_after_px for r in reports])},
+        "pair_disparity_error_px": {"vio": _stat([r.pair_error_vio_px for r in reports]),
+                                    "refined": _stat([r.pair_error_refined_px for r in reports])},
         "timings": chain.timer.summary(),
     }
 

@@ -192,6 +192,14 @@ class StereoMatcher:
                     pose_ref: PoseStamped) -> RangeImage:
         """Range image on the current camera's pixel grid (NaN where no valid disparity or
         beyond `max_depth_m`); pose and time are pose_cur's."""
+        depth, baseline = self.depth_image(image_cur, pose_cur, image_ref, pose_ref)
+        noise = self.noise.model_copy(update={"baseline": baseline})
+        return range_image_from_depth(depth, pose_cur, self.intr, noise)
+
+    def depth_image(self, image_cur: np.ndarray, pose_cur: PoseStamped, image_ref: np.ndarray,
+                    pose_ref: PoseStamped) -> tuple[np.ndarray, float]:
+        """(H, W) float32 depth [m] along the current optical axis on the current pixel
+        grid (NaN where no valid disparity or beyond `max_depth_m`) and the baseline [m]."""
         t0 = time.perf_counter()
         self._check(image_cur, "image_cur")
         self._check(image_ref, "image_ref")
@@ -206,12 +214,10 @@ class StereoMatcher:
         else:
             sgm_ms, min_d, depth = self._match(image_cur, image_ref, rect)
             baseline = rect.baseline_m
-        noise = self.noise.model_copy(update={"baseline": baseline})
-        image = range_image_from_depth(depth, pose_cur, self.intr, noise)
         self.last_timing = StereoTiming(float(np.isfinite(depth).mean()), sgm_ms,
                                         (time.perf_counter() - t0) * 1e3, baseline, min_d,
                                         self.cfg.num_disparities)
-        return image
+        return depth, baseline
 
     def _check(self, image: np.ndarray, name: str) -> None:
         shape = (self.intr.height, self.intr.width)

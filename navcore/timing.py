@@ -10,18 +10,20 @@ import numpy as np
 
 
 class StageTimer:
-    """Collects durations [ms] per stage name."""
+    """Collects durations [ms] per stage name; `clock` [s] is wall time by default
+    (time.process_time for CPU time in benchmarks)."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
         self.samples: dict[str, list[float]] = defaultdict(list)
+        self.clock = clock
 
     @contextmanager
     def stage(self, name: str):
-        t0 = time.perf_counter()
+        t0 = self.clock()
         try:
             yield
         finally:
-            self.samples[name].append((time.perf_counter() - t0) * 1e3)
+            self.samples[name].append((self.clock() - t0) * 1e3)
 
     def summary(self) -> dict[str, dict[str, float]]:
         """Per stage: calls, total, mean, p50 and max [ms]."""

@@ -16,13 +16,16 @@ import numpy as np
 from navcore.config import Mission
 from navcore.depth import to_depth_frame
 from navcore.estimator.keyframes import Keyframe, KeyframeBuffer
-from navcore.estimator.refine import refine_window
+from navcore.estimator.refine import pair_disparity_error_px, refine_window
 from navcore.estimator.tracker import FeatureTracker
 from navcore.estimator.vio import RangeVio
-from navcore.geometry import Intrinsics
+from navcore.geometry import Intrinsics, pixel_rays, project
 from navcore.stereo import StereoMatcher, select_pair
 from navcore.timing import StageTimer
-from navcore.types import DepthFrame, PoseStamped, RangeImage, SensorFrame
+from navcore.types import DepthFrame, PoseStamped, SensorFrame
+
+
+SCORE_STRIDE = 4  # the truth scores sample every 4th pixel of each axis
 
 
 @dataclass
@@ -38,12 +41,8 @@ class FrameReport:
     depth_error_rel: float = math.nan     # median |z - z_true| / z_true
     ba_rms_before_px: float = math.nan
     ba_rms_after_px: float = math.nan
-
-
-def depth_along_axis(image: RangeImage) -> np.ndarray:
-    """(H, W) float32 depth [m] along the camera's optical axis (NaN: none)."""
-    T = image.pose.T_world_camera
-    return ((image.points_world - T[:3, 3].astype(np.float32)) @ T[:3, 2].astype(np.float32))
+    pair_error_vio_px: float = math.nan      # disparity error the pair's pose error adds,
+    pair_error_refined_px: float = math.nan  # with VIO poses and with the refined poses
 
 
 class StereoDepthChain:
@@ -89,7 +88,8 @@ class StereoDepthChain:
         if frame.truth is not None:
             self.truths.append(frame.truth)
         baseline = report.baseline_m if math.isfinite(report.baseline_m) else None
-        return self._depth_frame(frame, pose, depth, baseline)
+        with self.timer.stage("depth_frame"):
+            return self._depth_frame(frame, pose, depth, baseline)
 
     def _stereo(self, frame: SensorFrame, pose: PoseStamped, tracks, report: FrameReport):
         """Refine the pose with the keyframe window, pair with a keyframe and match."""
@@ -111,20 +111,34 @@ class StereoDepthChain:
         if idx is not None:
             ref = kfs[idx]
             with self.timer.stage("stereo"):
-                image = self.matcher.range_image(frame.image, pose, ref.image, ref.pose)
-                depth = depth_along_axis(image)
-            report.baseline_m = float(np.linalg.norm(pose.position - ref.pose.position))
-            self._score(frame, ref, depth, report)
-        report.keyframe = self.keyframes.consider(current)
+                depth, report.baseline_m = self.matcher.depth_image(frame.image, pose,
+                                                                    ref.image, ref.pose)
+            with self.timer.stage("score"):
+                self._score(frame, pose, ref, depth, report)
+        with self.timer.stage("keyframes"):
+            report.keyframe = self.keyframes.consider(current)
         return pose, depth
 
-    def _score(self, frame: SensorFrame, ref: Keyframe, depth: np.ndarray,
+    def _score(self, frame: SensorFrame, pose: PoseStamped, ref: Keyframe, depth: np.ndarray,
                report: FrameReport) -> None:
-        """Valid fraction of the true overlap and median relative depth error."""
-        truth = frame.truth_depth_m
-        if truth is None or frame.truth is None:
+        """Against the truth (evaluation only): the disparity error the pair's pose error
+        adds (VIO and refined poses), and the valid fraction of the true overlap and median
+        relative depth error on every `SCORE_STRIDE`-th pixel of each axis."""
+        if frame.truth_depth_m is None or frame.truth is None:
             return
-        overlap = true_overlap(frame.truth, truth, self._truth_of(ref.t_ns), self.intr)
+        truth_ref = self._truth_of(ref.t_ns).T_world_camera
+        vio = {p.t_ns: p.T_world_camera for p in self.estimates[-len(self.truths):]}
+        if math.isfinite(self._height_m):
+            report.pair_error_vio_px = pair_disparity_error_px(
+                vio[ref.t_ns], vio[frame.t_ns], truth_ref, frame.truth.T_world_camera,
+                self.intr, self._height_m)
+            report.pair_error_refined_px = pair_disparity_error_px(
+                ref.pose.T_world_camera, pose.T_world_camera, truth_ref,
+                frame.truth.T_world_camera, self.intr, self._height_m)
+        s = SCORE_STRIDE
+        truth, depth = frame.truth_depth_m[::s, ::s], depth[::s, ::s]
+        overlap = true_overlap(frame.truth, frame.truth_depth_m, self._truth_of(ref.t_ns),
+                               self.intr, s)
         valid = np.isfinite(depth) & overlap
         report.valid_fraction = float(valid.sum() / max(overlap.sum(), 1))
         if valid.any():
@@ -149,11 +163,11 @@ class StereoDepthChain:
 
 
 def true_overlap(truth_cur: PoseStamped, depth_true: np.ndarray, truth_ref: PoseStamped,
-                 intr: Intrinsics) -> np.ndarray:
-    """(H, W) bool: current pixels whose true terrain point the reference camera sees."""
-    from navcore.geometry import pixel_rays, project
-
-    rays = pixel_rays(intr) @ truth_cur.T_world_camera[:3, :3].T
+                 intr: Intrinsics, stride: int = 1) -> np.ndarray:
+    """(H // stride, W // stride) bool (rounded up): current pixels [::stride, ::stride]
+    whose true terrain point the reference camera sees."""
+    rays = pixel_rays(intr)[::stride, ::stride] @ truth_cur.T_world_camera[:3, :3].T
+    depth_true = depth_true[::stride, ::stride]
     pts = truth_cur.position + depth_true[..., None] * rays
     uvz = project(truth_ref.T_world_camera, intr, pts.reshape(-1, 3)).reshape(*depth_true.shape, 3)
     u, v, z = uvz[..., 0], uvz[..., 1], uvz[..., 2]

@@ -286,7 +286,7 @@ def refine_window(keyframes: Sequence[Keyframe], current: Keyframe, intr: Intrin
     failed = RefineResult([kf.pose for kf in frames], rms_before, rms_before, kept.size,
                           int(use.sum()), 0, False)
     if kept.size < cfg.min_tracked:
-        log.info("refine: %d landmarks < %d, poses unchanged", kept.size, cfg.min_tracked)
+        log.debug("refine: %d landmarks < %d, poses unchanged", kept.size, cfg.min_tracked)
         return failed
     sigmas = np.r_[np.full(3, math.radians(prior_sigma_rot_deg)), np.full(3, prior_sigma_pos_m)]
     ranges = _lrf_ranges(obs, use, priors, points, intr,
