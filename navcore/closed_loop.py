@@ -99,6 +99,10 @@ class ClosedLoop:
         self.sensor = SimulatedRangeSensor(HeightfieldCaster(self.world.dem), self.intr,
                                            mission.stereo_noise, np.random.default_rng(mission.seed))
         self.vehicle = Vehicle(mission.vehicle, self.world.dem, float(home[0]), float(home[1]), dt_s)
+        self.stereo: StereoSensing | None = None
+        if mission.depth == "stereo":  # starts in a hover at waypoint 0 to level the VIO
+            self.vehicle.hover_at(mission.flight.waypoints[0][2])
+            self.stereo = StereoSensing(mission, self.world, self.vehicle)
         self.pipe = pipeline or Pipeline(mission)
         self.lock = lock or contextlib.nullcontext()
         self.behaviour = LandingBehaviour(mission, self.intr, (float(home[0]), float(home[1])))
@@ -119,12 +123,15 @@ class ClosedLoop:
                 t_ns = veh.t_ns
                 while faults and faults[0].t_s * 1e9 <= t_ns:
                     _fire(faults.pop(0), veh, self.behaviour, t_ns)
-                if veh.height_agl() >= MIN_IMAGING_AGL_M:
+                if self.stereo is not None:
+                    yield self.stereo.frame(t_ns, veh.height_agl())
+                    self.frames_taken += 1
+                elif veh.height_agl() >= MIN_IMAGING_AGL_M:
                     yield self.sensor.measure_frame(veh.pose())
                     self.frames_taken += 1
                 with self.lock:
                     self.pipe.t_ns = t_ns
-                    cmd = self.behaviour.tick(t_ns, self.pipe, veh)
+                    cmd = None if self._levelling(t_ns) else self.behaviour.tick(t_ns, self.pipe, veh)
                 if cmd is not None:
                     veh.apply(cmd)
                 if self.behaviour.state == "landed":
@@ -134,7 +141,13 @@ class ClosedLoop:
                 self.end = "battery_empty"
                 return
             veh.step()
+            if self.stereo is not None:
+                self.stereo.follow(veh)
             step += 1
+
+    def _levelling(self, t_ns: int) -> bool:
+        """Stereo mode: the behaviour waits in the first hover while the VIO levels itself."""
+        return self.stereo is not None and t_ns < self.mission.flight.hover_s * 1e9
 
     def result(self) -> ClosedLoopResult:
         veh, behaviour = self.vehicle, self.behaviour
@@ -146,6 +159,34 @@ class ClosedLoop:
             safe = touchdown_truth(self.world, lmap, self.mission, *xy)
         return ClosedLoopResult(self.end, behaviour.case, xy, safe, veh.t_ns / 1e9, veh.used_wh,
                                 veh.energy_wh, behaviour.events, self.frames_taken)
+
+
+class StereoSensing:
+    """Stereo mode in the closed loop: a rotorcraft body follows the kinematic vehicle, its
+    camera, IMU and LRF feed the stereo chain, which gives the depth frames."""
+
+    def __init__(self, mission: Mission, world: World, vehicle: Vehicle):
+        from navcore.sim.follow import FollowingBody
+        from navcore.sim.visual import SensorRig
+        from navcore.vision import StereoDepthChain
+
+        self.body = FollowingBody(vehicle.pos, vehicle.yaw_rad, mission.imu.rate_hz,
+                                  mission.imu.gravity, vehicle.t_ns)
+        self.rig = SensorRig(mission, world, self.body)
+        T0 = np.eye(4)
+        T0[:3, :3], T0[:3, 3] = self.body.rotation(np.zeros(1))[0], vehicle.pos
+        self.chain = StereoDepthChain(mission, self.rig.intrinsics, vehicle.t_ns, T0, np.zeros(3))
+        self._t_prev_ns = vehicle.t_ns - 1
+
+    def follow(self, vehicle: Vehicle) -> None:
+        """Extend the body's motion to the vehicle's new state."""
+        self.body.advance(vehicle.pos, vehicle.yaw_rad, vehicle.t_ns)
+
+    def frame(self, t_ns: int, height_agl_m: float) -> DepthFrame:
+        """The chain's depth frame at `t_ns` (no image below MIN_IMAGING_AGL_M)."""
+        sensors = self.rig.frame(self._t_prev_ns, t_ns, image=height_agl_m >= MIN_IMAGING_AGL_M)
+        self._t_prev_ns = t_ns
+        return self.chain.process(sensors)
 
 
 def fly_closed_loop(mission: Mission, world: World | None = None, max_time_s: float = 600.0,

@@ -330,7 +330,9 @@ class StereoConfig(_Strict):
     `min_baseline_ratio` and `max_baseline_ratio` of the height above ground and at most
     `max_baseline_tilt_deg` out of the current image plane (a climb or descent cannot be
     rectified); OpenCV semi-global matching with `num_disparities` (multiple of 16) and
-    `block_size`; the range image keeps depths within `max_depth_m` [m]."""
+    `block_size`; the range image keeps depths within `max_depth_m` [m] and drops pixels
+    whose local image contrast (grey-level std over a block) is below `min_texture` (SGM
+    fills texture-less areas with guesses)."""
 
     min_baseline_ratio: Positive = 0.1
     max_baseline_ratio: Positive = 0.5
@@ -339,6 +341,7 @@ class StereoConfig(_Strict):
     block_size: Annotated[int, Field(ge=1, le=21)] = 5
     uniqueness: Annotated[int, Field(ge=0, le=100)] = 10
     max_depth_m: Positive = 60.0
+    min_texture: NonNegative = 1.5
 
     @model_validator(mode="after")
     def _ratios(self) -> "StereoConfig":

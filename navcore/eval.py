@@ -232,6 +232,7 @@ class StudyParams:
     terrain_size: float = TERRAIN_SIZE_M
     density: float = 0.1
     slope_deg: float = PLANE_SLOPE_DEG
+    depth: str = "simulated"  # or "stereo": rendered images through the real chain
 
 
 def flight_draws(seed: int, index: int) -> dict[str, float | int]:
@@ -266,12 +267,17 @@ def study_mission(p: StudyParams, draws: dict, rocks: RockFieldConfig, height_m:
                             rocks=rocks, seed=draws["terrain_seed"])
     line = LinePattern(kind="line", center=(size / 2, size / 2), length=draws["length_m"],
                        height=height_m)
-    flight = FlightConfig(pattern=line, speed=1.0, frame_rate=2.0, seed=draws["flight_seed"])
+    if p.depth == "stereo":  # the VIO tracks at 5 frames/s and levels itself in a 1 s hover
+        flight = FlightConfig(pattern=line, speed=1.0, frame_rate=5.0, hover_s=1.0,
+                              seed=draws["flight_seed"])
+    else:
+        flight = FlightConfig(pattern=line, speed=1.0, frame_rate=2.0, seed=draws["flight_seed"])
     layers = 3
     mmap = MapConfig(layers=layers, resolution=cell_m,
                      size=map_size_cells(draws["length_m"], height_m, cell_m, layers))
     return Mission(name=name, terrain=terrain, flight=flight, map=mmap, detector=detector,
-                   pipeline=PipelineConfig(detect_period=1e6), seed=draws["noise_seed"])
+                   pipeline=PipelineConfig(detect_period=1e6), seed=draws["noise_seed"],
+                   depth=p.depth)
 
 
 def rocks_tasks(n_flights: int, p: StudyParams, sizes_cells: Iterable[float],
@@ -332,6 +338,11 @@ def run_flight(task: FlightTask) -> dict:
     if task.height_edges_m is not None:
         diam, vis, det = rock_outcomes(world, lmap, mission.detector)
         row["by_height"] = group_by_height(diam, vis, det, task.height_edges_m)
+    if flight.chain is not None:
+        perception = flight.chain.summary()
+        row["drift_pct"] = perception["trajectory"].get("drift_pct_of_distance")
+        row["depth_error_median"] = (perception["depth_error_rel"] or {}).get("median")
+        row["health"] = perception["health"]
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     return row
 
@@ -500,6 +511,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="behaviour: closed-loop runs (default 60)")
     p.add_argument("--emergency-fraction", type=float, default=None,
                    help="behaviour: fraction of runs with an emergency fault (default 0.25)")
+    p.add_argument("--depth", choices=["simulated", "stereo"], default="simulated",
+                   help="rocks / cellsize: simulated depth (the paper's Monte-Carlo mode) or the "
+                        "real stereo chain on rendered images")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -535,7 +549,7 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rocks = args.study == "rocks"
-    params = StudyParams(seed=args.seed, dem_resolution=args.dem_resolution,
+    params = StudyParams(seed=args.seed, dem_resolution=args.dem_resolution, depth=args.depth,
                          density=args.density if args.density is not None
                          else (0.1 if rocks else 0.08))
     if rocks:

@@ -239,8 +239,17 @@ class StereoMatcher:
         self._fine.setMinDisparity(min_d)
         disp16 = self._fine.compute(left, right)
         sgm_ms = (time.perf_counter() - t0) * 1e3
-        disp16[~_within(disp16, inside_l, inside_r)] = 0
+        disp16[~_within(disp16, inside_l, inside_r) | self._textureless(left)] = 0
         return sgm_ms, min_d, self._depth(disp16, min_d, rect, H_cur)
+
+    def _textureless(self, image: np.ndarray) -> np.ndarray:
+        """(h, w) bool: pixels whose grey-level std over a 2 x block_size window is below
+        `cfg.min_texture` (no texture to match: SGM would only propagate its neighbours)."""
+        k = (2 * self.cfg.block_size + 1,) * 2
+        img = image.astype(np.float32)
+        mean = cv2.boxFilter(img, -1, k)
+        var = cv2.boxFilter(img * img, -1, k) - mean * mean
+        return var < np.float32(self.cfg.min_texture ** 2)
 
     def _content(self, H: np.ndarray, rect: Rectification, radius: int) -> np.ndarray:
         """(h, w) bool on the rectified grid: a `radius` px window around the pixel lies

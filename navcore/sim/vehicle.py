@@ -60,6 +60,13 @@ class Vehicle:
         self.landed = True
         self.command = Command("hover")
 
+    def hover_at(self, h: float) -> None:
+        """Start airborne instead, hovering `h` [m] above the terrain below."""
+        if not (math.isfinite(h) and h > 0):
+            raise InvalidInput("h", h, "must be a positive height above terrain [m]")
+        self.pos[2] = self.ground_z() + h
+        self.landed = False
+
     # ----------------------------------------------------------------- state
     def ground_z(self) -> float:
         """True terrain height below the vehicle [m]."""

@@ -253,3 +253,29 @@ def test_cli_land_reports_the_touchdown(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "navcore", "land", "missions/rockfield.yaml"],
                          cwd=root, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "landing" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_land_target_in_stereo_mode_reaches_the_same_outcome():
+    """Case 1 with the map from the real chain (rendered images, IMU and LRF on a body that
+    follows the vehicle, VIO, BA, SGM): it still surveys the unseen target and lands inside
+    the circle on truly safe ground, and the VIO stays within centimetres of the truth."""
+    from navcore.closed_loop import ClosedLoop
+    from navcore.depth import range_image
+
+    m = _mission("land_target_stereo")
+    loop = ClosedLoop(m)
+    for frame in loop.frames(200.0):
+        loop.pipe.feed(range_image(frame, m.stereo_noise))
+    r = loop.result()
+    kinds = [e.kind for e in r.events]
+    assert r.end == "touchdown" and r.case == "target"
+    assert kinds.index("survey") < kinds.index("site_selected") < kinds.index("touchdown")
+    assert math.hypot(r.touchdown_xy[0] - m.landing.x, r.touchdown_xy[1] - m.landing.y) \
+        <= m.landing.radius + 0.5
+    assert r.touchdown_safe is True
+    chain = loop.stereo.chain
+    assert chain.summary()["stereo_frames"] > 30
+    t_land = next(e.t_ns for e in r.events if e.kind == "land")
+    err = [np.linalg.norm(est.position - true.position)
+           for est, true in zip(chain.estimates, chain.truths) if est.t_ns <= t_land]
+    assert max(err) < 0.15, max(err)  # until the landing descent starts

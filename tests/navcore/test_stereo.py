@@ -228,3 +228,31 @@ def test_select_pair_rejects_climbs_and_prefers_the_latest_of_equal_baselines():
 def test_select_pair_needs_a_positive_height(height):
     with pytest.raises(InvalidInput, match="height_m"):
         select_pair([kf(1.0, 0.0)], kf(0.0, 0.0), height, StereoConfig())
+
+
+def test_no_depth_beyond_the_edge_of_the_terrain():
+    """A pair near the edge of a simulated terrain, baseline across the edge: beyond it the
+    images are black, and SGM alone smears the terrain's disparities over the void (points
+    in the air beyond the edge); the texture test leaves the void without depth."""
+    from navcore.config import RenderConfig, RockFieldConfig, TerrainConfig
+    from navcore.sim.raycast import HeightfieldCaster
+    from navcore.sim.render import CameraRenderer
+    from navcore.sim.terrain import generate_world
+
+    world = generate_world(TerrainConfig(size=(12.0, 12.0), resolution=0.02, seed=1,
+                                         rocks=RockFieldConfig(density=0.1, diameter=0.3)))
+    renderer = CameraRenderer(world, HeightfieldCaster(world.dem), INTR, RenderConfig(),
+                              np.random.default_rng(0))
+    T_cur, T_ref = nadir_pose(10.0, 6.0, 5.0), nadir_pose(8.5, 6.0, 5.0)
+    img_cur, depth_true = renderer.render(T_cur)
+    img_ref, _ = renderer.render(T_ref)
+    for min_texture, beyond_max in ((0.0, None), (StereoConfig().min_texture, 0)):
+        matcher = StereoMatcher(StereoConfig(min_texture=min_texture), INTR, NOISE)
+        image = matcher.range_image(img_cur, PoseStamped(2, T_cur), img_ref, PoseStamped(1, T_ref))
+        beyond = int((image.points_world[..., 0] > 12.3).sum())  # 0.3 m past the edge
+        if beyond_max is None:
+            assert beyond > 1000  # the failure the texture test exists for
+        else:
+            assert beyond == beyond_max
+            on_terrain = np.isfinite(depth_true)
+            assert image.valid[on_terrain].mean() > 0.5

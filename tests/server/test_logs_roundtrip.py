@@ -195,3 +195,32 @@ def test_log_is_complete_once_run_reports_finished(tmp_path, monkeypatch):
         except logio.LogError as err:
             pytest.fail(f"state is 'finished' but the log is not complete yet: {err}")
         assert summary["channels"][logio.TOPIC_DEPTH] == TINY_FRAMES
+
+
+# A stereo-mode flight: rendered 160 x 120 images through tracker, VIO, BA and SGM.
+TINY_STEREO = TINY.replace("name: tiny", "name: tiny_stereo").replace(
+    "depth: simulated", "depth: stereo\nvio: {init_frames: 4}").replace(
+    "frame_rate: 1.5", "frame_rate: 8.0\n  hover_s: 1.0")
+
+
+def test_stereo_run_logs_its_baselines_and_replays_to_the_same_maps(tmp_path):
+    """A `depth: stereo` sim run: its depth frames carry their own baselines into the log,
+    and a replay of the log (which knows nothing of images or VIO) rebuilds the same maps."""
+    with TestClient(make_app(tmp_path)) as client:
+        (tmp_path / "missions" / "tiny_stereo.yaml").write_text(TINY_STEREO)
+        run = run_to_end(client, "tiny_stereo")
+        frames = list(logio.iter_frames(tmp_path / "logs" / run["log"]))
+        assert len(frames) == run["frames_total"] > 40
+        baselines = [f.baseline_m for f in frames if f.baseline_m is not None]
+        # hovers and the first half metre of the leg have no pair within the baseline band
+        assert len(baselines) >= 20
+        assert all(0.1 * 4.5 <= b <= 0.5 * 5.5 for b in baselines)  # the pair band x height
+        # frames without a stereo pair carry no depth (nothing entered the map from them)
+        assert all(not f.depth_mm.any() for f in frames if f.baseline_m is None)
+        r = client.post(f"{API}/runs", json={"source": "log", "log": run["log"], "speed": 100},
+                        headers=AUTH)
+        assert r.status_code == 201, r.text
+        again = wait_run(client, r.json()["id"])
+        assert again["state"] == "finished"
+        assert again["counts"]["points_fused"] == run["counts"]["points_fused"] > 0
+        assert_same_maps(client, run["id"], again["id"])
