@@ -4,10 +4,11 @@ a gtsam fixed-lag smoother.
 States at every camera frame k: X(k) body pose (Pose3, world from body), V(k) velocity in
 world [m/s], B(k) IMU biases; CombinedImuFactor between frames (Mars gravity). Features are
 explicit landmarks L(s) with Huber-robust projection factors (camera at the body origin,
-looking down body -z). A new landmark starts on the plane at the laser point (no parallax
-needed) with a weak range prior, so hover is not singular. The LRF range constrains the
-distance from the body, along the LRF axis, to the facet through three landmarks around
-the laser spot (`range_facet`): metric scale in hover and in constant-velocity flight.
+looking down body -z). A new landmark starts on the ground plane (through the laser point,
+its normal fitted to the landmarks in view; no parallax needed) with a weak range prior, so
+hover is not singular. The LRF range constrains the distance from the body, along the LRF
+axis, to the facet through three landmarks around the laser spot (`range_facet`): metric
+scale in hover and in constant-velocity flight.
 Landmarks carry the time of their last observation, so the smoother keeps every landmark
 still in view and marginalises what left the window: the cost per frame does not grow
 with the length of the flight.
@@ -50,6 +51,8 @@ _BRIDGE_GYRO = 0.05
 _INTEGRATION_VAR = 1e-5
 _SPOT_NEAREST = 16        # facet candidates: the features nearest the laser spot
 _GRID = 4                 # new landmarks are spread over a _GRID x _GRID grid of the image
+_PLANE_TRIM = 3.0         # ground-plane fit: outliers beyond 3 robust sigmas
+_PLANE_SPREAD = 3.0       # ... and a plane needs its second spread 3 x its thickness
 _EPS_S = 1e-6             # margin on the smoother's marginalisation time [s]
 # prior sigmas of the first state: roll/pitch come from gravity (sigma from the accel bias),
 # yaw and position are given; restart after a failure: looser
@@ -182,7 +185,7 @@ class RangeVio:
         t_s = self._seconds(t_ns)
         self._t_ns = int(t_ns)
         self._update_plane(lrf_range_m, values.atPose3(X(self._k)), t_s)
-        obs_ids, obs_uv, facet = np.zeros(0, np.int64), np.zeros((0, 2)), None
+        obs_ids, obs_uv, facet = np.zeros(0, np.int64), np.zeros((0, 2)), False
         if tracks is None:
             reasons.append("image dropped")
         else:
@@ -191,10 +194,10 @@ class RangeVio:
         n_used = 0
         if self._solve(graph, values, stamps, reasons):
             n_used = len(obs_ids) - self._reject_outliers(obs_ids, obs_uv)
-            self._tilt_plane(facet)
+            self._fit_plane(obs_ids)
         if n_used < self.cfg.min_tracks:
             reasons.append(f"few tracks ({n_used} < {self.cfg.min_tracks})")
-        self._range_misses = 0 if facet is not None else self._range_misses + 1
+        self._range_misses = 0 if facet else self._range_misses + 1
         if self._range_misses >= 2 and t_s - self._last_range_s > self.cfg.max_gap_s:
             reasons.append(f"no range facet for {t_s - self._last_range_s:.2f} s")
         self._estimate = self._make_estimate(int(t_ns), "degraded" if reasons else "nominal",
@@ -333,7 +336,7 @@ class RangeVio:
 
     # ------------------------------------------------------------------ vision and range
     def _update_plane(self, lrf_range_m: float, pose: gtsam.Pose3, t_s: float) -> None:
-        """Ground plane at the laser point (normal: world up, or the last facet's)."""
+        """Ground plane at the laser point (normal: world up, or the last fitted one)."""
         if not np.isfinite(lrf_range_m) or lrf_range_m > self.lrf_cfg.max_range_m:
             return
         point = pose.translation() + lrf_range_m * (pose.rotation().matrix() @ self._axis_body)
@@ -416,14 +419,14 @@ class RangeVio:
             self._landmarks[tid] = _Landmark(s, -np.inf)
 
     def _add_facet(self, graph, obs_ids: np.ndarray, obs_uv: np.ndarray, lrf_range_m: float,
-                   t_s: float) -> tuple[int, int, int] | None:
+                   t_s: float) -> bool:
         """The range factor on the smallest facet around the laser spot, its sigma grown by
-        the facet's size; returns the facet's landmark keys (None: no range or no facet)."""
+        the facet's size; returns whether there was one (False: no range or no facet)."""
         if not np.isfinite(lrf_range_m) or lrf_range_m > self.lrf_cfg.max_range_m:
-            return None
+            return False
         pick = select_facet(obs_uv, self._spot_px, nearest=_SPOT_NEAREST)
         if pick is None:
-            return None
+            return False
         keys = tuple(L(self._landmarks[t].serial) for t in obs_ids[pick].tolist())
         # the plane misses a curved terrain by ~ curvature * reach² at the spot
         reach_m = np.hypot(*(obs_uv[pick] - self._spot_px).T).max() * lrf_range_m / self.intr.f
@@ -433,16 +436,26 @@ class RangeVio:
         graph.add(range_facet_factor(X(self._k), keys, float(lrf_range_m), self._axis_body,
                                      noise))
         self._last_range_s = t_s
-        return keys
+        return True
 
-    def _tilt_plane(self, facet_keys: tuple[int, int, int] | None) -> None:
-        """The ground plane takes the normal of the solved facet (if not steeper than 60°)."""
-        if facet_keys is None or self._plane is None:
+    def _fit_plane(self, obs_ids: np.ndarray) -> None:
+        """The ground plane takes the normal of the least-squares plane through the solved
+        landmarks observed now (N,), refitted without those farther than
+        `_PLANE_TRIM` x 1.4826 x the median distance; kept when fewer than
+        `cfg.min_tracks` remain, their spread is no plane, or the fit is steeper than 60°.
+        Not the facet's normal: near the laser spot a descent or a hover gives no parallax,
+        so the facet's tilt is unobserved and would start new landmarks metres off."""
+        ids = [t for t in obs_ids.tolist() if t in self._landmarks]
+        if self._plane is None or len(ids) < self.cfg.min_tracks:
             return
-        a, b, c = (self._values.atPoint3(key) for key in facet_keys)
-        n = np.cross(b - a, c - a)
-        n = n / (np.linalg.norm(n) or 1.0) * np.sign(n[2] or 1.0)
-        if n[2] >= 0.5:
+        pts = np.array([self._values.atPoint3(L(self._landmarks[t].serial)) for t in ids])
+        centre, _, n = _plane_fit(pts)
+        dist = np.abs((pts - centre) @ n)
+        pts = pts[dist <= _PLANE_TRIM * 1.4826 * np.median(dist) + 1e-9]
+        if len(pts) < self.cfg.min_tracks:
+            return
+        _, spread, n = _plane_fit(pts)
+        if spread[1] >= _PLANE_SPREAD * spread[2] and n[2] >= 0.5:
             self._plane = (self._plane[0], n)
 
     # ------------------------------------------------------------------ solve
@@ -511,6 +524,14 @@ class RangeVio:
                            np.array(self._state.velocity, dtype=float),
                            np.array(bias.accelerometer()), np.array(bias.gyroscope()),
                            health, n_tracks, reason)
+
+
+def _plane_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares plane of points (N, 3) [m]: centroid (3,) [m], rms spreads (3,) [m]
+    along its principal axes (the last one across the plane), unit normal (3,) pointing up."""
+    centre = points.mean(axis=0)
+    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return centre, sv / np.sqrt(len(points)), vt[2] * np.sign(vt[2][2] or 1.0)
 
 
 def _finite_samples(imu: ImuBatch) -> ImuBatch:

@@ -275,7 +275,6 @@ def test_land_target_in_stereo_mode_reaches_the_same_outcome():
     assert r.touchdown_safe is True
     chain = loop.stereo.chain
     assert chain.summary()["stereo_frames"] > 30
-    t_land = next(e.t_ns for e in r.events if e.kind == "land")
     err = [np.linalg.norm(est.position - true.position)
-           for est, true in zip(chain.estimates, chain.truths) if est.t_ns <= t_land]
-    assert max(err) < 0.15, max(err)  # until the landing descent starts
+           for est, true, h in zip(chain.estimates, chain.truths, chain.health) if h == "nominal"]
+    assert max(err) < 0.15, max(err)  # the final descent included, while images exist

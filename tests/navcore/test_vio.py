@@ -201,6 +201,37 @@ def test_constant_velocity_line_60_m_within_half_a_percent(world):
     assert np.mean([e.health == "nominal" for _, e, _, _ in out[10:]]) > 0.95
 
 
+def descent_height_errors(world, xy, seed):
+    """Hover 1.5 s at 5 m over `xy`, descend at 0.8 m/s to 1.2 m (320 x 240 camera, 5
+    frames/s, landmarks dense enough that new ones keep starting as the image zooms in).
+    Returns per frame: height above ground [m], |vertical error| [m], health."""
+    intr = Intrinsics.from_config(CameraConfig(width=320, height=240))
+    traj = flight(world, [[*xy, 5.0], [*xy, 1.2]], speed=0.8, hover_s=1.5)
+    vio = RangeVio(VioConfig(), ImuConfig(), LrfConfig(), intr)
+    vio.start(traj.t0_ns, start_pose(traj))
+    out = []
+    for f in feature_frames(world, traj, ImuConfig(), LrfConfig(), intr, RATE_HZ,
+                            np.random.default_rng(seed), visible=1000):
+        est = vio.update(f.t_ns, f.imu, f.tracks, f.lrf_range_m)
+        height_m = f.p_world_body[2] - world.dem.height_at(*f.p_world_body[:2, None])[0]
+        out.append((height_m, abs(est.T_world_body[2, 3] - f.p_world_body[2]), est.health))
+    return out
+
+
+def test_vertical_descent_holds_height_within_5_percent_of_the_height():
+    # near the laser spot a descent gives no parallax: a ground plane tilted like the
+    # facet there started new landmarks metres off and the height drifted (6-10 %)
+    world = generate_world(TerrainConfig(size=(30.0, 30.0), resolution=0.05, seed=2,
+                                         undulation=UndulationConfig(amplitude=0.3,
+                                                                     wavelength=10.0)))
+    for xy, seed in (((15.0, 15.0), 0), ((15.0, 15.0), 1), ((10.0, 20.0), 0)):
+        out = descent_height_errors(world, xy, seed)
+        heights = [h for h, _, _ in out]
+        assert max(heights) > 4.8 and min(heights) < 1.25   # the whole descent was flown
+        assert {s for *_, s in out[VioConfig().init_frames:]} == {"nominal"}
+        assert max(err / h for h, err, _ in out) < 0.05
+
+
 def test_imu_gap_and_image_drops_degrade_then_recover(world):
     traj = flight(world, [[20.0, 20.0, 10.0], [45.0, 20.0, 10.0]], speed=2.0, hover_s=2.0)
     gap = (8.0, 8.5)
