@@ -332,16 +332,25 @@ class StereoConfig(_Strict):
     rectified); OpenCV semi-global matching with `num_disparities` (multiple of 16) and
     `block_size`; the range image keeps depths within `max_depth_m` [m] and drops pixels
     whose local image contrast (grey-level std over a block) is below `min_texture` (SGM
-    fills texture-less areas with guesses)."""
+    fills texture-less areas with guesses). SGM's smoothness penalties are `p1` and `p2`
+    times the block area: low, so that a rock a few pixels wide keeps its relief."""
 
     min_baseline_ratio: Positive = 0.1
     max_baseline_ratio: Positive = 0.5
     max_baseline_tilt_deg: Annotated[float, Field(gt=0, lt=90)] = 30.0
     num_disparities: Annotated[int, Field(ge=16, le=512, multiple_of=16)] = 96
-    block_size: Annotated[int, Field(ge=1, le=21)] = 5
+    block_size: Annotated[int, Field(ge=1, le=21)] = 3
     uniqueness: Annotated[int, Field(ge=0, le=100)] = 10
     max_depth_m: Positive = 60.0
     min_texture: NonNegative = 1.5
+    p1: Annotated[int, Field(ge=1)] = 4
+    p2: Annotated[int, Field(ge=2)] = 16
+
+    @model_validator(mode="after")
+    def _penalties(self) -> "StereoConfig":
+        if self.p2 <= self.p1:
+            raise ValueError(f"p2 ({self.p2}) must be > p1 ({self.p1})")
+        return self
 
     @model_validator(mode="after")
     def _ratios(self) -> "StereoConfig":

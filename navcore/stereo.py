@@ -158,12 +158,13 @@ class StereoTiming:
     num_disparities: int
 
 
-def _sgbm(block_size: int, num_disparities: int, uniqueness: int,
-          speckle_px: int) -> cv2.StereoSGBM:
+def _sgbm(block_size: int, num_disparities: int, uniqueness: int, speckle_px: int,
+          p1: int = 8, p2: int = 32) -> cv2.StereoSGBM:
+    """Semi-global matcher; smoothness penalties p1, p2 times the block area."""
     area = block_size * block_size
     return cv2.StereoSGBM_create(
         minDisparity=0, numDisparities=num_disparities, blockSize=block_size,
-        P1=8 * area, P2=32 * area, disp12MaxDiff=1, preFilterCap=63,
+        P1=p1 * area, P2=p2 * area, disp12MaxDiff=1, preFilterCap=63,
         uniquenessRatio=uniqueness, speckleWindowSize=speckle_px, speckleRange=2,
         mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
 
@@ -178,7 +179,8 @@ class StereoMatcher:
         self.intr = intr
         self.noise = noise
         self.K = intr.K()
-        self._fine = _sgbm(cfg.block_size, cfg.num_disparities, cfg.uniqueness, 100)
+        self._fine = _sgbm(cfg.block_size, cfg.num_disparities, cfg.uniqueness, 100, cfg.p1,
+                           cfg.p2)
         scale = 2 ** _COARSE_LEVELS
         # the coarse search reaches disparity f: every depth down to one baseline
         self._coarse_num = 16 * max(1, math.ceil(intr.f / scale / 16))
@@ -244,12 +246,15 @@ class StereoMatcher:
 
     def _textureless(self, image: np.ndarray) -> np.ndarray:
         """(h, w) bool: pixels whose grey-level std over a 2 x block_size window is below
-        `cfg.min_texture` (no texture to match: SGM would only propagate its neighbours)."""
-        k = (2 * self.cfg.block_size + 1,) * 2
-        img = image.astype(np.float32)
+        `cfg.min_texture` (no texture to match: SGM would only propagate its neighbours);
+        evaluated on a half-resolution image (the mask is as coarse as SGM's blocks)."""
+        half = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        k = (self.cfg.block_size + 1,) * 2
+        img = half.astype(np.float32)
         mean = cv2.boxFilter(img, -1, k)
         var = cv2.boxFilter(img * img, -1, k) - mean * mean
-        return var < np.float32(self.cfg.min_texture ** 2)
+        low = (var < np.float32(self.cfg.min_texture ** 2)).view(np.uint8)
+        return cv2.resize(low, image.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
 
     def _content(self, H: np.ndarray, rect: Rectification, radius: int) -> np.ndarray:
         """(h, w) bool on the rectified grid: a `radius` px window around the pixel lies
