@@ -24,7 +24,7 @@ from navcore.types import PoseStamped
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeat", type=int, default=10, help="timed repetitions per figure")
-    p.add_argument("--only", choices=["range", "fusion", "detect", "render", "vision"],
+    p.add_argument("--only", choices=["range", "fusion", "detect", "render", "vio", "vision"],
                    help="one group only")
     p.add_argument("--mission", help="vision: stereo mission (default stereo_rockfield.yaml)")
     p.add_argument("--frames", type=int, default=120, help="vision: sensor frames to process")
@@ -153,7 +153,7 @@ def main(args: argparse.Namespace) -> int:
         bench_fusion(args.repeat, sensor)
     if args.only in (None, "detect"):
         bench_detect(args.repeat)
-    if args.only in (None, "render", "vision"):
+    if args.only in (None, "render", "vio", "vision"):
         from navcore import bench_vision
 
         bench_vision.main(args)

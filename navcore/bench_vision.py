@@ -103,9 +103,24 @@ def bench_vision(repeat: int, mission_path: Path | None = None, frames: int = 12
           "% of distance", **{k: p["trajectory"][k] for k in ("distance_m", "roll_pitch_error_deg")})
 
 
+def bench_vio() -> None:
+    """Range-VIO alone on feature-level flights of the vio_* missions (CPU per update)."""
+    from navcore.estimator.vio import bench_vio as run
+
+    for name, figures in run().items():
+        extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in figures.items()
+                 if v == v}  # NaN (the % of a hover's zero distance) is no JSON
+        if figures["distance_m"] > 1.0:
+            _emit(f"{name}_error_pct_of_distance", figures["final_error_pct"], "%", **extra)
+        else:
+            _emit(f"{name}_max_error_m", figures["max_error_m"], "m", **extra)
+
+
 def main(args) -> None:
     cv2.setNumThreads(1)
     if args.only in (None, "render"):
         bench_render(args.repeat)
+    if args.only in (None, "vio"):
+        bench_vio()
     if args.only in (None, "vision"):
         bench_vision(args.repeat, Path(args.mission) if args.mission else None, args.frames)

@@ -651,18 +651,12 @@ def simulate_feature_flight(mission, seed: int = 0) -> dict[str, float]:
 def bench_vio(missions: tuple[str, ...] = ("vio_hover", "vio_line", "vio_lawnmower"),
               seed: int = 0) -> dict[str, dict[str, float]]:
     """`simulate_feature_flight` figures of the range-VIO missions in missions/ (60 s hover,
-    200 m line at 4 m/s, lawnmower), plus "vio_line_smooth": the line over its terrain
-    without craters and rocks, where terrain following never asks for a downward
-    acceleration beyond gravity (over the craters the true body flips for ~14 frames).
-    Run on one core: OMP_NUM_THREADS=1 and cv2.setNumThreads(1)."""
+    200 m line at 4 m/s, lawnmower). Run on one core: OMP_NUM_THREADS=1 and
+    cv2.setNumThreads(1)."""
     from pathlib import Path
 
     from navcore.config import load_mission
 
     root = Path(__file__).resolve().parents[2] / "missions"
-    cases = {name: load_mission(root / f"{name}.yaml") for name in missions}
-    if "vio_line" in cases:
-        line = cases["vio_line"]
-        smooth = line.terrain.model_copy(update={"craters": [], "rocks": None})
-        cases["vio_line_smooth"] = line.model_copy(update={"terrain": smooth})
-    return {name: simulate_feature_flight(mission, seed) for name, mission in cases.items()}
+    return {name: simulate_feature_flight(load_mission(root / f"{name}.yaml"), seed)
+            for name in missions}
