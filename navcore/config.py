@@ -303,7 +303,9 @@ class KeyframeConfig(_Strict):
     `max_iterations`; its landmarks drop observations reprojecting over `max_reproj_px`
     [px] and points seen under less than `min_parallax_deg` of parallax; each finite LRF
     range fixes the scale through the landmarks around the image centre with `lrf_sigma_m`
-    [m] (sensor noise and the facet's misfit of the terrain)."""
+    [m] (sensor noise and the facet's misfit of the terrain). The adjustment runs every
+    `refine_every` frames and whenever a keyframe joins the window; frames in between take
+    their VIO pose with the last adjustment's correction."""
 
     min_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.4
     max_overlap: Annotated[float, Field(gt=0, lt=1)] = 0.9
@@ -311,6 +313,7 @@ class KeyframeConfig(_Strict):
     buffer: Annotated[int, Field(ge=2, le=100)] = 10
     window: Annotated[int, Field(ge=2, le=20)] = 4
     max_iterations: Annotated[int, Field(ge=1, le=100)] = 10
+    refine_every: Annotated[int, Field(ge=1, le=100)] = 5
     max_reproj_px: Positive = 15.0
     min_parallax_deg: NonNegative = 1.0
     lrf_sigma_m: Positive = 0.05

@@ -185,7 +185,6 @@ class StereoMatcher:
         # the coarse search reaches disparity f: every depth down to one baseline
         self._coarse_num = 16 * max(1, math.ceil(intr.f / scale / 16))
         self._coarse = _sgbm(3, self._coarse_num, cfg.uniqueness, 100 // scale)
-        self._ones = np.full((intr.height, intr.width), 255, np.uint8)
         self._x_n = ((np.arange(intr.width) - intr.cx) / intr.f).astype(np.float32)
         self._y_n = ((np.arange(intr.height) - intr.cy) / intr.f).astype(np.float32)
         self.last_timing: StereoTiming | None = None
@@ -258,8 +257,13 @@ class StereoMatcher:
 
     def _content(self, H: np.ndarray, rect: Rectification, radius: int) -> np.ndarray:
         """(h, w) bool on the rectified grid: a `radius` px window around the pixel lies
-        inside the camera's warped image."""
-        mask = cv2.warpPerspective(self._ones, H, rect.size, flags=cv2.INTER_NEAREST)
+        inside the camera's warped image (the image's corners warped by H: a convex
+        quadrilateral, filled, then eroded by the window)."""
+        w, h = self.intr.width - 0.5, self.intr.height - 0.5
+        corners = np.array([[[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h]]], np.float64)
+        quad = cv2.perspectiveTransform(corners, H)[0]
+        mask = np.zeros(rect.size[::-1], np.uint8)
+        cv2.fillConvexPoly(mask, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
         k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
         return cv2.erode(mask, k, borderValue=0) > 0
 

@@ -64,6 +64,9 @@ class StereoDepthChain:
         self.truths: list[PoseStamped] = []
         self.health: list[str] = []
         self._height_m = math.nan
+        self._correction: np.ndarray | None = None  # refined pose @ VIO pose^-1, last BA
+        self._window_newest = -1
+        self._since_refine = 0
 
     def process(self, frame: SensorFrame) -> DepthFrame:
         """The depth frame of one sensor frame, posed by the refined estimate."""
@@ -96,14 +99,18 @@ class StereoDepthChain:
         current = Keyframe(frame.t_ns, frame.image, pose, tracks.ids, tracks.uv,
                            frame.lrf_range_m)
         window = self.keyframes.window(current)
-        if window:
+        if window and self._refine_due(window):
             with self.timer.stage("refine"):
                 ba = refine_window(window, current, self.intr, self.mission.keyframes,
                                    self.mission.vio.pixel_sigma_px)
             if ba.ok:
                 self.keyframes.update_poses(ba.poses[:-1])
+                self._correction = ba.poses[-1].T_world_camera @ np.linalg.inv(pose.T_world_camera)
                 pose = current.pose = ba.poses[-1]
                 report.ba_rms_before_px, report.ba_rms_after_px = ba.rms_px_before, ba.rms_px_after
+        elif window and self._correction is not None:
+            # between refinements: the VIO pose with the last refinement's correction
+            pose = current.pose = PoseStamped(pose.t_ns, self._correction @ pose.T_world_camera)
         depth = None
         kfs = self.keyframes.keyframes
         idx = select_pair([k.pose for k in kfs], pose, self._height_m, self.mission.stereo) \
@@ -118,6 +125,16 @@ class StereoDepthChain:
         with self.timer.stage("keyframes"):
             report.keyframe = self.keyframes.consider(current)
         return pose, depth
+
+    def _refine_due(self, window: list[Keyframe]) -> bool:
+        """Bundle adjustment every `keyframes.refine_every` frames, and whenever the
+        window's newest keyframe changed."""
+        newest = window[-1].t_ns
+        self._since_refine += 1
+        if newest != self._window_newest or self._since_refine >= self.mission.keyframes.refine_every:
+            self._window_newest, self._since_refine = newest, 0
+            return True
+        return False
 
     def _score(self, frame: SensorFrame, pose: PoseStamped, ref: Keyframe, depth: np.ndarray,
                report: FrameReport) -> None:

@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 
 HUBER_K = 1.345  # Huber threshold on the whitened residual (95 % efficiency)
 FACET_POINTS = 8  # landmarks nearest the image centre that carry an LRF range
-FACET_RADIUS = 0.25  # ... within this fraction of the image width of the principal point
+FACET_RADIUS = 0.08  # ... within this fraction of the image width of the principal point
 # stop when an iteration lowers the error by less than this fraction: the last steps of
 # the default 1e-5 change chi² by << 1 (no visible pose change) and cost half the time
 RELATIVE_ERROR_TOL = 1e-3

@@ -158,3 +158,17 @@ def test_cli_run_writes_trajectories_and_perception(tmp_path):
         assert key in perception
     for stage in ("track", "vio"):
         assert stage in perception["timings"]
+
+
+def test_bundle_adjustment_runs_on_keyframes_and_every_few_frames(line_flight):
+    """`keyframes.refine_every` (5): the window is adjusted when a keyframe joins it and at
+    least every 5th frame; frames between take the last correction, so the stereo pairs keep
+    the refined accuracy (pair disparity error not above the VIO's)."""
+    flight, _ = line_flight
+    chain = flight.chain
+    s = chain.summary()
+    refinements = len(chain.timer.samples["refine"])
+    every = flight.mission.keyframes.refine_every
+    assert 0 < refinements <= s["frames"] / every + s["keyframes"] + 1
+    pair = s["pair_disparity_error_px"]
+    assert pair["refined"]["median"] <= pair["vio"]["median"]
