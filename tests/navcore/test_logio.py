@@ -536,3 +536,18 @@ def test_exception_inside_with_still_closes_the_file(tmp_path, mission):
                 w.write_frame(fr)
             raise RuntimeError("pipeline crashed")
     assert logio.validate_log(path)["channels"][logio.TOPIC_DEPTH] == 3
+
+
+def test_vehicle_link_carries_the_baseline_and_rejects_a_bad_one():
+    from dataclasses import replace
+
+    from navcore.link import decode_depth_frame, encode_depth_frame, pack, unpack
+
+    frame = replace(make_frames(1)[0], baseline_m=2.25)
+    back = decode_depth_frame(encode_depth_frame(frame))
+    assert back.baseline_m == 2.25
+    np.testing.assert_array_equal(back.depth_mm, frame.depth_mm)
+    assert decode_depth_frame(encode_depth_frame(make_frames(1)[0])).baseline_m is None
+    header, payload = unpack(encode_depth_frame(frame))
+    with pytest.raises(ValueError, match="baseline_m"):
+        decode_depth_frame(pack({**header, "baseline_m": -1.0}, payload))
