@@ -67,6 +67,8 @@ class StereoDepthChain:
         self._correction: np.ndarray | None = None  # refined pose @ VIO pose^-1, last BA
         self._window_newest = -1
         self._since_refine = 0
+        self._vio_by_t: dict[int, np.ndarray] = {}    # of the keyframes and the last frame
+        self._truth_by_t: dict[int, np.ndarray] = {}
 
     def process(self, frame: SensorFrame) -> DepthFrame:
         """The depth frame of one sensor frame, posed by the refined estimate."""
@@ -90,6 +92,7 @@ class StereoDepthChain:
         self.health.append(est.health)
         if frame.truth is not None:
             self.truths.append(frame.truth)
+        self._remember(frame, est.T_world_camera)
         baseline = report.baseline_m if math.isfinite(report.baseline_m) else None
         with self.timer.stage("depth_frame"):
             return self._depth_frame(frame, pose, depth, baseline)
@@ -126,6 +129,15 @@ class StereoDepthChain:
             report.keyframe = self.keyframes.consider(current)
         return pose, depth
 
+    def _remember(self, frame: SensorFrame, T_vio: np.ndarray) -> None:
+        """VIO and true poses by time, for scoring pairs; only the keyframes' are kept."""
+        keep = {k.t_ns for k in self.keyframes.keyframes} | {frame.t_ns}
+        self._vio_by_t = {t: T for t, T in self._vio_by_t.items() if t in keep}
+        self._truth_by_t = {t: T for t, T in self._truth_by_t.items() if t in keep}
+        self._vio_by_t[frame.t_ns] = T_vio
+        if frame.truth is not None:
+            self._truth_by_t[frame.t_ns] = frame.truth.T_world_camera
+
     def _refine_due(self, window: list[Keyframe]) -> bool:
         """Bundle adjustment every `keyframes.refine_every` frames, and whenever the
         window's newest keyframe changed."""
@@ -143,27 +155,23 @@ class StereoDepthChain:
         relative depth error on every `SCORE_STRIDE`-th pixel of each axis."""
         if frame.truth_depth_m is None or frame.truth is None:
             return
-        truth_ref = self._truth_of(ref.t_ns).T_world_camera
-        vio = {p.t_ns: p.T_world_camera for p in self.estimates[-len(self.truths):]}
+        truth_ref = self._truth_by_t[ref.t_ns]
         if math.isfinite(self._height_m):
             report.pair_error_vio_px = pair_disparity_error_px(
-                vio[ref.t_ns], vio[frame.t_ns], truth_ref, frame.truth.T_world_camera,
-                self.intr, self._height_m)
+                self._vio_by_t[ref.t_ns], self.estimates[-1].T_world_camera, truth_ref,
+                frame.truth.T_world_camera, self.intr, self._height_m)
             report.pair_error_refined_px = pair_disparity_error_px(
                 ref.pose.T_world_camera, pose.T_world_camera, truth_ref,
                 frame.truth.T_world_camera, self.intr, self._height_m)
         s = SCORE_STRIDE
         truth, depth = frame.truth_depth_m[::s, ::s], depth[::s, ::s]
-        overlap = true_overlap(frame.truth, frame.truth_depth_m, self._truth_of(ref.t_ns),
-                               self.intr, s)
+        overlap = true_overlap(frame.truth, frame.truth_depth_m,
+                               PoseStamped(ref.t_ns, truth_ref), self.intr, s)
         valid = np.isfinite(depth) & overlap
         report.valid_fraction = float(valid.sum() / max(overlap.sum(), 1))
         if valid.any():
             err = np.abs(depth[valid] - truth[valid]) / truth[valid]
             report.depth_error_rel = float(np.median(err))
-
-    def _truth_of(self, t_ns: int) -> PoseStamped:
-        return next(p for p in reversed(self.truths) if p.t_ns == t_ns)
 
     def _depth_frame(self, frame: SensorFrame, pose: PoseStamped, depth: np.ndarray | None,
                      baseline_m: float | None) -> DepthFrame:
