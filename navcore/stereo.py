@@ -188,6 +188,8 @@ class StereoMatcher:
         self._x_n = ((np.arange(intr.width) - intr.cx) / intr.f).astype(np.float32)
         self._y_n = ((np.arange(intr.height) - intr.cy) / intr.f).astype(np.float32)
         self.last_timing: StereoTiming | None = None
+        # (keyframe t_ns, lo, hi [px], baseline [m]) of the last matched pair
+        self._last_range: tuple[int, float, float, float] | None = None
 
     def range_image(self, image_cur: np.ndarray, pose_cur: PoseStamped, image_ref: np.ndarray,
                     pose_ref: PoseStamped) -> RangeImage:
@@ -213,7 +215,7 @@ class StereoMatcher:
             sgm_ms, min_d = 0.0, 0
             baseline = float(np.linalg.norm(pose_ref.position - pose_cur.position))
         else:
-            sgm_ms, min_d, depth = self._match(image_cur, image_ref, rect)
+            sgm_ms, min_d, depth = self._match(image_cur, image_ref, rect, pose_ref.t_ns)
             baseline = rect.baseline_m
         self.last_timing = StereoTiming(float(np.isfinite(depth).mean()), sgm_ms,
                                         (time.perf_counter() - t0) * 1e3, baseline, min_d,
@@ -226,8 +228,8 @@ class StereoMatcher:
             got = (getattr(image, "shape", None), str(getattr(image, "dtype", type(image))))
             raise InvalidInput(name, got, f"must be a {shape} uint8 grayscale array")
 
-    def _match(self, image_cur: np.ndarray, image_ref: np.ndarray,
-               rect: Rectification) -> tuple[float, int, np.ndarray]:
+    def _match(self, image_cur: np.ndarray, image_ref: np.ndarray, rect: Rectification,
+               ref_t_ns: int) -> tuple[float, int, np.ndarray]:
         """SGM time [ms], minDisparity [px] and the (H, W) depth of a rectifiable pair."""
         H_cur = rect.homography(rect.R_rect_cur, self.K)
         H_ref = rect.homography(rect.R_rect_ref, self.K)
@@ -236,12 +238,39 @@ class StereoMatcher:
         radius = self.cfg.block_size // 2 + 1
         inside_l, inside_r = self._content(H_cur, rect, radius), self._content(H_ref, rect, radius)
         t0 = time.perf_counter()
-        min_d = self._disparity_start(left, right, inside_l, inside_r, rect)
+        scene = self._predicted_range(ref_t_ns, rect.baseline_m)
+        if scene is None:
+            scene = self._coarse_range(left, right, inside_l, inside_r, rect)
+        min_d = self._window_start(scene, rect)
         self._fine.setMinDisparity(min_d)
         disp16 = self._fine.compute(left, right)
         sgm_ms = (time.perf_counter() - t0) * 1e3
         disp16[~_within(disp16, inside_l, inside_r) | self._textureless(left)] = 0
+        self._remember_range(disp16, min_d, ref_t_ns, rect.baseline_m)
         return sgm_ms, min_d, self._depth(disp16, min_d, rect, H_cur)
+
+    def _predicted_range(self, ref_t_ns: int, baseline_m: float) -> tuple[float, float] | None:
+        """The scene's disparity range [px] from the last pair with the same keyframe,
+        scaled by the baseline (disparity = f B / z; the ground below barely moved between
+        two frames); None when there is no such pair."""
+        if self._last_range is None or self._last_range[0] != ref_t_ns:
+            return None
+        _, lo, hi, b = self._last_range
+        return lo * baseline_m / b, hi * baseline_m / b
+
+    def _remember_range(self, disp16: np.ndarray, min_d: int, ref_t_ns: int,
+                        baseline_m: float) -> None:
+        """Keep the matched disparity range (3rd-99th percentile of every 4th pixel) for
+        the next frame, unless it touches the search window's ends (the scene may reach
+        beyond it: the next frame runs the coarse pass again)."""
+        sample = disp16[::4, ::4]
+        found = sample[sample > 0]
+        self._last_range = None
+        if found.size < _MIN_COARSE_VALID:
+            return
+        lo, hi = np.percentile(found, [3, 99]) / 16.0
+        if lo > min_d + 2 and hi < min_d + self.cfg.num_disparities - 3:
+            self._last_range = (ref_t_ns, float(lo), float(hi), baseline_m)
 
     def _textureless(self, image: np.ndarray) -> np.ndarray:
         """(h, w) bool: pixels whose grey-level std over a 2 x block_size window is below
@@ -267,16 +296,11 @@ class StereoMatcher:
         k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
         return cv2.erode(mask, k, borderValue=0) > 0
 
-    def _disparity_start(self, left: np.ndarray, right: np.ndarray, inside_l: np.ndarray,
-                         inside_r: np.ndarray, rect: Rectification) -> int:
-        """minDisparity [px] of the fine search, from a full-range match on 4x smaller
-        images: the scene spans the 3rd-99th percentile disparities [lo, hi] (plus a
-        margin). The window starts at lo when the whole scene fits (slack on the near
-        side, where rocks stand), else at the lowest start still reaching hi while keeping
-        every depth within max_depth_m, else it is centred on those. Without enough
-        coarse matches: the disparity of max_depth_m."""
+    def _coarse_range(self, left: np.ndarray, right: np.ndarray, inside_l: np.ndarray,
+                      inside_r: np.ndarray, rect: Rectification) -> tuple[float, float] | None:
+        """The scene's 3rd-99th percentile disparities [lo, hi] [px] from a full-range
+        match on 4x smaller images; None without enough coarse matches."""
         scale = 2 ** _COARSE_LEVELS
-        d_far = float(rect.K_rect[0, 0]) * rect.baseline_m / self.cfg.max_depth_m
         small_l, small_r = left, right
         for _ in range(_COARSE_LEVELS):
             small_l, small_r = cv2.pyrDown(small_l), cv2.pyrDown(small_r)
@@ -286,8 +310,20 @@ class StereoMatcher:
               & (disp > 0) & (disp < (self._coarse_num - 1) * 16))
         found = disp[ok]
         if found.size < _MIN_COARSE_VALID:
-            return int(d_far)
+            return None
         lo, hi = np.percentile(found, [3, 99]) * (scale / 16.0)
+        return float(lo), float(hi)
+
+    def _window_start(self, scene: tuple[float, float] | None, rect: Rectification) -> int:
+        """minDisparity [px] of the fine search for a scene spanning [lo, hi] (plus a
+        margin). The window starts at lo when the whole scene fits (slack on the near
+        side, where rocks stand), else at the lowest start still reaching hi while keeping
+        every depth within max_depth_m, else it is centred on those. Without a range:
+        the disparity of max_depth_m."""
+        d_far = float(rect.K_rect[0, 0]) * rect.baseline_m / self.cfg.max_depth_m
+        if scene is None:
+            return int(d_far)
+        lo, hi = scene
         num, m = self.cfg.num_disparities, _RANGE_MARGIN_PX
         start = max(lo - m, hi + m - num)
         wanted_lo = max(lo, d_far)
@@ -318,11 +354,10 @@ class StereoMatcher:
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         r = rect.R_rect_cur[2].astype(np.float32)
         w = r[0] * self._x_n[None, :] + r[1] * self._y_n[:, None] + r[2]
-        valid = disp > 0
-        depth = np.full(disp.shape, np.nan, np.float32)
         f_b16 = np.float32(16.0 * rect.K_rect[0, 0] * rect.baseline_m)
-        depth[valid] = f_b16 / (disp[valid].astype(np.float32) * w[valid])
-        depth[~(depth <= self.cfg.max_depth_m)] = np.nan
+        with np.errstate(divide="ignore"):  # whole-image ops beat masked gathers here
+            depth = f_b16 / cv2.multiply(disp.astype(np.float32), w)
+        depth[(disp <= 0) | ~(depth <= self.cfg.max_depth_m)] = np.nan
         return depth
 
 

@@ -256,3 +256,32 @@ def test_no_depth_beyond_the_edge_of_the_terrain():
             assert beyond == beyond_max
             on_terrain = np.isfinite(depth_true)
             assert image.valid[on_terrain].mean() > 0.5
+
+
+def test_next_pair_with_the_same_keyframe_reuses_the_disparity_range():
+    """The second frame paired with a keyframe skips the coarse pass (its range comes from
+    the last pair, scaled by the baseline) and matches as well as the first."""
+    T_ref = nadir_pose(0.0, 0.0, 5.0)
+    T_a, T_b = nadir_pose(1.0, 0.0, 5.0), nadir_pose(1.2, 0.0, 5.0)
+    img_ref, _, _ = render_plane(T_ref)
+    matcher = StereoMatcher(CFG, INTR, NOISE)
+    coarse_calls = []
+    compute = matcher._coarse.compute
+
+    class Counting:
+        def compute(self, left, right):
+            coarse_calls.append(1)
+            return compute(left, right)
+
+    matcher._coarse = Counting()
+    results = []
+    for k, T_cur in enumerate((T_a, T_b)):
+        img_cur, true_depth, points = render_plane(T_cur)
+        image = matcher.range_image(img_cur, PoseStamped(2 + k, T_cur), img_ref,
+                                    PoseStamped(1, T_ref))
+        ok = image.valid
+        results.append((ok.mean(), np.median(np.abs(depth_of(image, T_cur)[ok] - true_depth[ok])
+                                             / true_depth[ok])))
+    assert len(coarse_calls) == 1
+    assert results[1][0] >= 0.98 * results[0][0]
+    assert results[1][1] < 0.005
