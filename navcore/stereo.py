@@ -209,7 +209,7 @@ class StereoMatcher:
         rect = rectify(pose_cur.T_world_camera, pose_ref.T_world_camera, self.intr,
                        pad_px=self.cfg.num_disparities)
         if rect is None:
-            log.warning("stereo pair t=%d/%d too oblique to rectify", pose_cur.t_ns,
+            log.debug("stereo pair t=%d/%d too oblique to rectify", pose_cur.t_ns,
                         pose_ref.t_ns)
             depth = np.full((self.intr.height, self.intr.width), np.nan, np.float32)
             sgm_ms, min_d = 0.0, 0

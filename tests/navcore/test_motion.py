@@ -186,3 +186,21 @@ def test_invalid_input_names_the_field():
         Trajectory(np.zeros((2, 2)), 1.0, 0.0, terrain())
     with pytest.raises(InvalidInput, match="frame_rate"):
         Trajectory(L_PATH, 1.0, 0.0, terrain()).frame_times_ns(0.0)
+
+
+def test_terrain_following_over_a_crater_never_asks_for_more_than_gravity():
+    """4 m/s across a 3 m deep crater: the height profile is smoothed over 1.5 s of flight,
+    so the vertical acceleration stays well below g and the body never tips over (unsmoothed
+    terrain following asked for 6.5 m/s² downwards there: the true body flipped)."""
+    from navcore.config import CraterConfig, FlightConfig, TerrainConfig
+    from navcore.sim.flight import TerrainFollower
+    from navcore.sim.motion import Trajectory
+    from navcore.sim.terrain import generate_world
+
+    world = generate_world(TerrainConfig(size=(80.0, 30.0), resolution=0.1, craters=[
+        CraterConfig(x=40.0, y=15.0, radius=8.0, depth=3.0, rim_height=0.8, rim_width=2.0)]))
+    flight = FlightConfig(waypoints=[(5.0, 15.0, 10.0), (75.0, 15.0, 10.0)], speed=4.0)
+    traj = Trajectory.from_flight(flight, TerrainFollower(world.dem))
+    t = np.linspace(0.0, traj.duration_s, 4000)
+    assert np.abs(traj.acceleration(t)[:, 2]).max() < 0.3 * 3.721
+    assert traj.rotation(t)[:, 2, 2].min() > 0.95  # body z stays within ~18° of up

@@ -27,6 +27,20 @@ def test_closed_loop_run_lands_and_records_its_decisions(client, app):
     assert [k for k in logged if k.startswith("behaviour.")] == [f"behaviour.{k}" for k in kinds]
 
 
+def test_stereo_closed_loop_run_lands_from_the_real_chain(client):
+    """missions/land_target_stereo: the server's closed loop flies the stereo chain (rendered
+    images, IMU, LRF, VIO, BA, SGM) and still lands in the target circle."""
+    run = start_run(client, mission="land_target_stereo", speed=100)
+    done = wait_run(client, run["id"], timeout=240)
+    assert done["state"] == "finished"
+    b = client.get(f"{API}/runs/{run['id']}/behaviour").json()
+    assert (b["state"], b["case"], b["end"]) == ("landed", "target", "touchdown")
+    target, touchdown = b["target"], b["events"][-1]["data"]
+    assert (touchdown["x"] - target["x"]) ** 2 + (touchdown["y"] - target["y"]) ** 2 \
+        <= target["radius"] ** 2
+    assert done["counts"]["points_fused"] > 0
+
+
 def test_operator_emergency_lands_at_once_with_its_criteria(client):
     run = start_run(client, mission="land_target", speed=2)
     wait_run(client, run["id"], states=("running",), pred=lambda r: r["frame"] >= 3)
