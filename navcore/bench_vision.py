@@ -103,17 +103,76 @@ def bench_vision(repeat: int, mission_path: Path | None = None, frames: int = 12
           "% of distance", **{k: p["trajectory"][k] for k in ("distance_m", "roll_pitch_error_deg")})
 
 
-def bench_vio() -> None:
-    """Range-VIO alone on feature-level flights of the vio_* missions (CPU per update)."""
-    from navcore.estimator.vio import bench_vio as run
-
-    for name, figures in run().items():
+def bench_vio(missions: tuple[str, ...] = ("vio_hover", "vio_line", "vio_lawnmower"),
+              seed: int = 0) -> None:
+    """Range-VIO alone on feature-level flights of the vio_* missions (60 s hover, 200 m
+    line at 4 m/s, lawnmower): errors and CPU per update."""
+    for name in missions:
+        figures = simulate_feature_flight(load_mission(MISSIONS / f"{name}.yaml"), seed)
         extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in figures.items()
                  if v == v}  # NaN (the % of a hover's zero distance) is no JSON
         if figures["distance_m"] > 1.0:
             _emit(f"{name}_error_pct_of_distance", figures["final_error_pct"], "%", **extra)
         else:
             _emit(f"{name}_max_error_m", figures["max_error_m"], "m", **extra)
+
+
+def _tilt_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
+    """Roll/pitch error [deg]: the angle between the estimated and the true body z axes."""
+    return float(np.rad2deg(np.arccos(np.clip(R_est[:, 2] @ R_true[:, 2], -1.0, 1.0))))
+
+
+def simulate_feature_flight(mission, seed: int = 0) -> dict[str, float]:
+    """Range-VIO over `feature_frames` of `mission` (a navcore.config.Mission: terrain,
+    flight, camera, IMU, LRF, VIO configs). Returns the figures: distance flown [m], final
+    and max position error [m], final error in % of the distance, max and 3-sigma
+    roll/pitch error [deg] (frames whose true body z points down are not scored and
+    counted), CPU per update [ms] (mean, p95, first and last minute), fraction of nominal
+    frames after initialisation."""
+    from navcore.estimator.vio import RangeVio
+    from navcore.geometry import Intrinsics
+    from navcore.sim.features import feature_frames
+    from navcore.sim.flight import TerrainFollower
+    from navcore.sim.motion import Trajectory
+    from navcore.sim.terrain import load_world
+
+    world = load_world(mission.terrain, Path(mission.base_dir))
+    intr = Intrinsics.from_config(mission.camera)
+    traj = Trajectory.from_flight(mission.flight, TerrainFollower(world.dem),
+                                  gravity_mps2=mission.imu.gravity)
+    T0 = np.eye(4)
+    T0[:3, :3], T0[:3, 3] = traj.rotation(np.zeros(1))[0], traj.position(np.zeros(1))[0]
+    vio = RangeVio(mission.vio, mission.imu, mission.lrf, intr)
+    vio.start(traj.t0_ns, T0)
+    cpu, err, tilt, nominal, t_s = [], [], [], [], []
+    for f in feature_frames(world, traj, mission.imu, mission.lrf, intr,
+                            mission.flight.frame_rate, np.random.default_rng(seed)):
+        c0 = time.process_time()
+        est = vio.update(f.t_ns, f.imu, f.tracks, f.lrf_range_m)
+        cpu.append(time.process_time() - c0)
+        if est.health != "initialising":
+            t_s.append((f.t_ns - traj.t0_ns) * 1e-9)
+            err.append(np.linalg.norm(est.T_world_body[:3, 3] - f.p_world_body))
+            nominal.append(est.health == "nominal")
+            # a truth with body z pointing down (terrain following that dives faster than
+            # gravity) is no attitude a rotorcraft can hold: not scored
+            R = f.R_world_body
+            tilt.append(_tilt_deg(est.T_world_body[:3, :3], R) if R[2, 2] > 0 else np.nan)
+    path = traj.position(np.linspace(0.0, traj.duration_s, 2000))
+    dist = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    cpu_ms, t_s, tilt = np.array(cpu) * 1e3, np.array(t_s), np.array(tilt)
+    scored = cpu_ms[-len(t_s):]
+    minute = min(60.0, t_s[-1] / 2)
+    return {"distance_m": dist, "frames": len(cpu), "final_error_m": err[-1],
+            "max_error_m": max(err),
+            "final_error_pct": 100 * err[-1] / dist if dist > 1.0 else float("nan"),
+            "tilt_max_deg": float(np.nanmax(tilt)),
+            "tilt_3sigma_deg": 3 * float(np.sqrt(np.nanmean(tilt ** 2))),
+            "truth_flipped_frames": int(np.isnan(tilt).sum()),
+            "cpu_mean_ms": float(cpu_ms.mean()), "cpu_p95_ms": float(np.percentile(cpu_ms, 95)),
+            "cpu_first_minute_ms": float(scored[t_s < minute].mean()),
+            "cpu_last_minute_ms": float(scored[t_s > t_s[-1] - minute].mean()),
+            "nominal_fraction": float(np.mean(nominal))}
 
 
 def main(args) -> None:

@@ -9,7 +9,7 @@ depth frame without depth (all zeros): the pose still moves, nothing enters the 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -199,8 +199,3 @@ def true_overlap(truth_cur: PoseStamped, depth_true: np.ndarray, truth_ref: Pose
     with np.errstate(invalid="ignore"):
         return np.isfinite(depth_true) & (z > 0) & (u >= 0) & (u <= intr.width - 1) \
             & (v >= 0) & (v <= intr.height - 1)
-
-
-def report_dict(r: FrameReport) -> dict:
-    return {k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else
-                (None if isinstance(v, float) else v)) for k, v in asdict(r).items()}

@@ -123,7 +123,7 @@ class FollowingBody:
     def angular_velocity_body(self, t_s: np.ndarray) -> np.ndarray:
         """(N, 3) [rad/s]: world rate z x z' + (x' . y) z, in the body frame."""
         R, x_dot, z_dot, _ = self._frames(self._at(t_s))
-        x, y, z = R[:, :, 0], R[:, :, 1], R[:, :, 2]
+        y, z = R[:, :, 1], R[:, :, 2]
         w_world = np.cross(z, z_dot) + np.sum(x_dot * y, axis=1, keepdims=True) * z
         return np.einsum("nji,nj->ni", R, w_world)
 

@@ -32,7 +32,8 @@ from navcore.estimator.range_facet import (
     select_facet,
 )
 from navcore.estimator.tracker import FeatureTracker, Tracks
-from navcore.estimator.vio import RangeVio, feature_frames, gravity_attitude
+from navcore.estimator.vio import RangeVio, gravity_attitude
+from navcore.sim.features import feature_frames
 from navcore.geometry import R_BODY_CAMERA, Intrinsics, T_world_camera_from_body
 from navcore.sim.flight import TerrainFollower
 from navcore.sim.inertial import ImuSimulator, LaserRangeFinder
